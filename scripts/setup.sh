@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# `make setup`: a virtual environment with spfactory and its packages, and (only when SAPIEN
+# finds no working Vulkan render device) Mesa's CPU renderer from Debian backports.
+set -euo pipefail
+python=${1:-python3}
+venv=${2:-.venv}
+say() { printf 'spfactory setup: %s\n' "$*"; }
+
+if [ ! -x "$venv/bin/python" ]; then
+  say "creating $venv"
+  "$python" -m venv "$venv"
+fi
+pip=("$venv/bin/python" -m pip install --quiet --disable-pip-version-check)
+say "installing Python packages (torch CPU build, webdataset, sapien, ...)"
+# torch first and pinned: an unpinned torch pulls a multi-GB CUDA build.
+"${pip[@]}" torch==2.13.0
+# sapien without its declared opencv-python (it would clobber opencv-python-headless's cv2);
+# its real dependencies are in pyproject.toml.
+"${pip[@]}" --no-deps sapien==3.0.3
+"${pip[@]}" -e ".[dev]"
+
+if "$venv/bin/python" -c "from spfactory.sim.device import check_render_device; check_render_device()" 2>/dev/null; then
+  say "SAPIEN render device: found"
+else
+  say "SAPIEN found no Vulkan render device; installing Mesa's CPU renderer (lavapipe)"
+  scripts/install-render-device.sh
+  "$venv/bin/python" -c "from spfactory.sim.device import check_render_device; check_render_device()"
+  say "SAPIEN render device: found"
+fi
+say "ready: $venv"

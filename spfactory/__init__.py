@@ -1,0 +1,3 @@
+"""spfactory: datasets, models and evaluation for Semantic Placement."""
+
+__version__ = "0.1.0"

@@ -1,0 +1,117 @@
+"""The `spfactory` command line."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from spfactory.core.engine import OutputConflict, run_recipe
+from spfactory.core.recipe import RecipeError, load_recipe
+from spfactory.core.registry import UnknownComponent, lookup
+
+app = typer.Typer(
+    help="spfactory: Semantic Placement datasets (real images and SAPIEN renders), models and evaluation.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+
+RecipeArg = Annotated[Path, typer.Argument(help="recipe YAML file, e.g. recipes/sim-demo.yaml", show_default=False)]
+SetOption = Annotated[
+    list[str] | None,
+    typer.Option("--set", help="override a recipe key, e.g. --set seed=3 --set stages.render_polar.width=640"),
+]
+OverwriteOption = Annotated[
+    bool, typer.Option("--overwrite", help="delete an output folder made by a different recipe and start again")
+]
+
+
+def _fail(message: str, code: int = 2) -> None:
+    typer.echo(f"spfactory: {message}", err=True)
+    raise typer.Exit(code)
+
+
+def _user_errors():
+    """The errors a user can fix: shown as one message with exit code 2, never a traceback."""
+    from spfactory.sim.device import RenderDeviceError
+
+    return (RecipeError, UnknownComponent, OutputConflict, RenderDeviceError)
+
+
+def _run(recipe_path: Path, overrides: list[str] | None, overwrite: bool, simulator: bool) -> None:
+    try:
+        recipe = load_recipe(recipe_path, overrides or [])
+        is_sim = lookup("source", recipe.source.kind).simulator
+        if simulator != is_sim:
+            other = "render-sim" if is_sim else "build"
+            _fail(f"{recipe_path} is a {'simulator' if is_sim else 'non-simulator'} recipe: run `spfactory {other} {recipe_path}`")
+        if simulator:
+            from spfactory.sim.device import check_render_device
+
+            check_render_device()
+        stats = run_recipe(recipe, overwrite=overwrite, progress=True)
+    except _user_errors() as error:
+        _fail(str(error))
+    out = Path(recipe.output)
+    typer.echo(
+        f"{stats['samples']} samples in {out / 'shards'} ({stats['rejected']} rejected: {out / 'rejects.jsonl'}); "
+        f"look at them with: spfactory show {out}"
+    )
+
+
+@app.command("render-sim")
+def render_sim(recipe: RecipeArg, set_: SetOption = None, overwrite: OverwriteOption = False) -> None:
+    """Render paired Semantic Placement views of simulated rooms in SAPIEN into shards.
+
+    Re-running the same recipe resumes: finished shards are kept, the rest is redone."""
+    _run(recipe, set_, overwrite, simulator=True)
+
+
+@app.command()
+def build(recipe: RecipeArg, set_: SetOption = None, overwrite: OverwriteOption = False) -> None:
+    """Run a dataset recipe (image sources and stages) into shards.
+
+    Re-running the same recipe resumes: finished shards are kept, the rest is redone."""
+    _run(recipe, set_, overwrite, simulator=False)
+
+
+@app.command()
+def validate(recipe: RecipeArg, set_: SetOption = None) -> None:
+    """Check a recipe against schemas/recipe.schema.json and print it with all defaults filled in."""
+    try:
+        resolved = load_recipe(recipe, set_ or [])
+    except _user_errors() as error:
+        _fail(str(error))
+    typer.echo(json.dumps(resolved.model_dump(mode="json"), indent=2))
+    typer.echo(f"{recipe}: valid", err=True)
+
+
+@app.command()
+def schema(
+    folder: Annotated[Path, typer.Option(help="where to write the schemas")] = Path("schemas"),
+) -> None:
+    """Regenerate schemas/recipe.schema.json and schemas/sample.schema.json from the code."""
+    from spfactory.schemas import write_schemas
+
+    for path in write_schemas(folder):
+        typer.echo(f"wrote {path}")
+
+
+@app.command()
+def show(
+    output: Annotated[Path, typer.Argument(help="a run's output folder (the recipe's `output`)", show_default=False)],
+    split: Annotated[str | None, typer.Option(help="only this split (train, val); default all")] = None,
+    count: Annotated[int, typer.Option(help="how many samples to show")] = 24,
+    seed: Annotated[int, typer.Option(help="which samples: a random pick with this seed")] = 0,
+) -> None:
+    """Make a gallery of samples with their target and receptacle masks overlaid (PNG + HTML)."""
+    from spfactory.show import make_gallery
+
+    try:
+        sheet, page = make_gallery(output, split=split, count=count, seed=seed)
+    except FileNotFoundError as error:
+        _fail(str(error))
+    typer.echo(f"contact sheet: {sheet}\nHTML gallery:  {page}")

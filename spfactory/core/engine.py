@@ -1,0 +1,364 @@
+"""The engine: a recipe's source plans tasks, each task's items flow through the stages, and
+the survivors are written to that task's shards.
+
+A task is one slice of the input and one group of output shards. When a task finishes, a
+marker file records its shards, rejects and stats; a re-run skips tasks with a marker and
+redoes the rest from scratch, so a killed run resumes with no duplicates and no holes.
+`run_task` is all an executor calls: it runs the same in this process, a process pool or a
+Ray worker."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import time
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+import spfactory
+from spfactory.core import registry
+from spfactory.core.recipe import Params, recipe_hash, validate_recipe
+from spfactory.core.sample import Reject, Sample
+from spfactory.core.shards import ShardWriter
+
+STATE_DIR = ".spfactory"  # inside the output folder: the recipe it was made by, task markers
+
+
+@dataclass(frozen=True)
+class Resources:
+    """What a stage needs, so executors can place it (GPU stages on GPU workers)."""
+
+    cpus: float = 1
+    gpus: float = 0
+    batch_size: int = 1
+
+
+@dataclass
+class Task:
+    id: str  # also the shard name prefix: "<split>-<index>"
+    split: str
+    items: list[Any]  # JSON-serialisable descriptions of the input, read by the source
+    seed: int = 0
+
+
+class Source:
+    """Plans the tasks of a run and reads each task's items."""
+
+    name: ClassVar[str]
+    Params: ClassVar[type[Params]] = Params
+    simulator: ClassVar[bool] = False  # run by `spfactory render-sim` rather than `build`
+
+    def __init__(self, params: Params, recipe):
+        self.params, self.recipe = params, recipe
+
+    def plan(self) -> list[Task]:
+        raise NotImplementedError
+
+    def read(self, task: Task) -> Iterator[Any]:
+        yield from task.items
+
+
+class Stage:
+    """One step: a batch of items in, the survivors (or `Reject`s) out.
+
+    `setup()` runs once per worker process before its first task (load models there)."""
+
+    name: ClassVar[str]
+    backend: ClassVar[str | None] = None
+    Params: ClassVar[type[Params]] = Params
+    resources: ClassVar[Resources] = Resources()
+
+    def __init__(self, params: Params, recipe):
+        self.params, self.recipe = params, recipe
+
+    def setup(self) -> None:
+        pass
+
+    def process(self, batch: list[Any], task: Task) -> Iterable[Any]:
+        raise NotImplementedError
+
+    def provenance(self) -> dict:
+        params = self.params.model_dump(mode="json", exclude={"stage", "backend"})
+        return {"stage": self.name, "backend": self.backend, "params": params}
+
+
+def derive_seed(seed: int, *parts: object) -> int:
+    """A 63-bit seed from the recipe seed and a name (a task id), stable across runs and machines."""
+    digest = hashlib.sha256(json.dumps([seed, *map(str, parts)]).encode()).digest()
+    return int.from_bytes(digest[:8], "little") >> 1
+
+
+@dataclass
+class StageStats:
+    items_in: int = 0
+    items_out: int = 0
+    rejected: int = 0
+    seconds: float = 0.0
+
+
+@dataclass
+class TaskResult:
+    task: str
+    recipe_hash: str
+    shards: list[dict]
+    rejects: list[dict]
+    stats: dict[str, dict]
+    seconds: float = 0.0
+    samples: int = field(init=False)
+
+    def __post_init__(self):
+        self.samples = sum(s["samples"] for s in self.shards)
+
+
+class Pipeline:
+    """A recipe's source and stages, built and set up once per worker."""
+
+    def __init__(self, recipe):
+        self.recipe = recipe
+        self.hash = recipe_hash(recipe)
+        self.source = registry.lookup("source", recipe.source.kind)(recipe.source, recipe)
+        self.stages = [
+            registry.lookup("stage", config.stage, getattr(config, "backend", None))(config, recipe)
+            for config in recipe.stages
+        ]
+        self.provenance = {
+            "recipe": recipe.name,
+            "recipe_hash": self.hash,
+            "spfactory_version": spfactory.__version__,
+            "stages": [stage.provenance() for stage in self.stages],
+        }
+        self._set_up = False
+
+    def setup(self) -> None:
+        if not self._set_up:
+            for stage in self.stages:
+                stage.setup()
+            self._set_up = True
+
+    def plan(self) -> list[Task]:
+        tasks = self.source.plan()
+        ids = [t.id for t in tasks]
+        if len(set(ids)) != len(ids):
+            raise RuntimeError(f"source {self.source.name!r} planned duplicate task ids")
+        for task in tasks:
+            task.seed = derive_seed(self.recipe.seed, task.id)
+        return tasks
+
+
+class _Timed:
+    """An iterator that adds up the time spent producing its items."""
+
+    def __init__(self, items: Iterable):
+        self._items, self.seconds = iter(items), 0.0
+
+    def __iter__(self):
+        return self
+
+    def __next__(self):
+        start = time.perf_counter()
+        try:
+            return next(self._items)
+        finally:
+            self.seconds += time.perf_counter() - start
+
+
+def _batched(items: Iterable, size: int) -> Iterator[list]:
+    batch = []
+    for item in items:
+        batch.append(item)
+        if len(batch) == size:
+            yield batch
+            batch = []
+    if batch:
+        yield batch
+
+
+def _run_stage(stage: Stage, items: Iterable, task: Task, stats: StageStats, rejects: list) -> Iterator:
+    for batch in _batched(items, stage.resources.batch_size):
+        stats.items_in += len(batch)
+        try:
+            results = list(stage.process(batch, task))
+        except Exception as error:  # one bad batch must not end the run: record it and go on
+            reason = f"{type(error).__name__}: {error}"
+            results = [Reject(getattr(item, "key", str(item)), reason) for item in batch]
+        for result in results:
+            if isinstance(result, Reject):
+                result.stage = result.stage or stage.name
+                rejects.append(asdict(result))
+                stats.rejected += 1
+            else:
+                stats.items_out += 1
+                yield result
+
+
+def task_marker(output: Path, task_id: str) -> Path:
+    return output / STATE_DIR / "tasks" / f"{task_id}.json"
+
+
+def run_task(pipeline: Pipeline, task: Task, output: Path, on_items: Callable[[int], None] = lambda n: None) -> TaskResult:
+    """Run one task from scratch and write its shards and marker. Safe to repeat."""
+    start = time.perf_counter()
+    output = Path(output)
+    for stale in (output / "shards").glob(f"{task.id}-*.tar*"):
+        stale.unlink()  # left by an earlier attempt of this task that did not finish
+    pipeline.setup()
+    rejects: list[dict] = []
+    stats = {"source": StageStats()}
+
+    def counted_source():
+        for item in pipeline.source.read(task):
+            stats["source"].items_out += 1
+            on_items(1)
+            yield item
+
+    timed = [_Timed(counted_source())]
+    for stage in pipeline.stages:
+        stats[stage.name] = StageStats()
+        timed.append(_Timed(_run_stage(stage, timed[-1], task, stats[stage.name], rejects)))
+
+    limits = pipeline.recipe.shards
+    writer = ShardWriter(output, "shards", task.id, task.split, limits.max_samples, int(limits.max_megabytes * 1e6))
+    for sample in timed[-1]:
+        sample: Sample
+        sample.meta.setdefault("split", task.split)
+        sample.meta["provenance"] = pipeline.provenance
+        writer.write(sample)
+    shards = [asdict(s) for s in writer.close()]
+
+    stats["source"].seconds = timed[0].seconds
+    for stage, before, after in zip(pipeline.stages, timed, timed[1:]):
+        stats[stage.name].seconds = after.seconds - before.seconds  # exclusive of upstream
+    result = TaskResult(task.id, pipeline.hash, shards, rejects, {k: asdict(v) for k, v in stats.items()})
+    result.seconds = time.perf_counter() - start
+    _write_json_atomic(task_marker(output, task.id), asdict(result))
+    return result
+
+
+def _write_json_atomic(path: Path, data: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as f:
+        json.dump(data, f, indent=1)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+class OutputConflict(RuntimeError):
+    """The output folder holds the results of a different recipe."""
+
+
+def prepare_output(recipe, output: Path, overwrite: bool) -> None:
+    """Claim `output` for this recipe: refuse one made by another recipe unless `overwrite`."""
+    state = output / STATE_DIR / "recipe.json"
+    current = recipe_hash(recipe)
+    if state.exists():
+        previous = json.loads(state.read_text())
+        if previous["recipe_hash"] != current:
+            if not overwrite:
+                raise OutputConflict(
+                    f"{output} holds the output of a different recipe ({previous['name']!r}, hash "
+                    f"{previous['recipe_hash']}; this one is {current}). Choose another output folder, "
+                    "or pass --overwrite to delete it and start again."
+                )
+            shutil.rmtree(output)
+    elif overwrite and output.exists():
+        shutil.rmtree(output)
+    elif output.exists() and any(output.iterdir()):
+        if not overwrite:
+            raise OutputConflict(
+                f"{output} exists and was not made by spfactory. Choose another output folder, "
+                "or pass --overwrite to delete it."
+            )
+    _write_json_atomic(state, {"name": recipe.name, "recipe_hash": current, "recipe": recipe.model_dump(mode="json")})
+
+
+def finished_results(output: Path, tasks: list[Task], current_hash: str) -> dict[str, TaskResult]:
+    done = {}
+    for task in tasks:
+        marker = task_marker(output, task.id)
+        if marker.exists():
+            data = json.loads(marker.read_text())
+            shards_present = all((output / s["path"]).exists() for s in data["shards"])
+            if data["recipe_hash"] == current_hash and shards_present:
+                data.pop("samples")
+                done[task.id] = TaskResult(**data)
+    return done
+
+
+def finalize(output: Path, pipeline: Pipeline, tasks: list[Task], results: dict[str, TaskResult]) -> dict:
+    """Write rejects.jsonl, stats.json and manifest.json from the task markers, in plan order."""
+    ordered = [results[t.id] for t in tasks if t.id in results]
+    with open(output / "rejects.jsonl.tmp", "w") as f:
+        for result in ordered:
+            for reject in result.rejects:
+                f.write(json.dumps({"task": result.task, **reject}) + "\n")
+    os.replace(output / "rejects.jsonl.tmp", output / "rejects.jsonl")
+
+    totals: dict[str, dict] = {}
+    for result in ordered:
+        for name, numbers in result.stats.items():
+            into = totals.setdefault(name, dict.fromkeys(numbers, 0))
+            for key, value in numbers.items():
+                into[key] += value
+    stats = {
+        "tasks": {"planned": len(tasks), "finished": len(ordered)},
+        "samples": sum(r.samples for r in ordered),
+        "rejected": sum(len(r.rejects) for r in ordered),
+        "stages": totals,
+    }
+    _write_json_atomic(output / "stats.json", stats)
+
+    versions = {"spfactory": spfactory.__version__, **_library_versions()}
+    shards = [shard for result in ordered for shard in result.shards]
+    splits: dict[str, int] = {}
+    for shard in shards:
+        splits[shard["split"]] = splits.get(shard["split"], 0) + shard["samples"]
+    manifest = {
+        "recipe": pipeline.recipe.model_dump(mode="json"),
+        "recipe_hash": pipeline.hash,
+        "complete": len(ordered) == len(tasks),
+        "versions": versions,
+        "splits": splits,
+        "shards": shards,
+    }
+    _write_json_atomic(output / "manifest.json", manifest)
+    return stats
+
+
+def _library_versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    found = {}
+    for name in ("numpy", "webdataset", "pycocotools", "opencv-python-headless", "sapien", "trimesh", "torch"):
+        try:
+            found[name] = version(name)
+        except PackageNotFoundError:
+            pass
+    return found
+
+
+def run_recipe(recipe, overwrite: bool = False, progress: bool = True) -> dict:
+    """Run (or resume) a validated recipe; returns the run's stats."""
+    from spfactory.core.executors import executor_for
+
+    output = Path(recipe.output)
+    prepare_output(recipe, output, overwrite)
+    pipeline = Pipeline(recipe)
+    tasks = pipeline.plan()
+    results = finished_results(output, tasks, pipeline.hash)
+    pending = [t for t in tasks if t.id not in results]
+    for leftover in (output / "shards").glob("*.tmp"):
+        leftover.unlink()  # partial tars of a killed run: their tasks are pending again
+    executor = executor_for(recipe.executor)
+    for result in executor.run(recipe, pending, output, progress=progress, skipped=len(results)):
+        results[result.task] = result
+    return finalize(output, pipeline, tasks, results)
+
+
+def recipe_from_json(data: dict):
+    return validate_recipe(data, origin="<recipe sent to a worker>")

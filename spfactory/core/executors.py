@@ -1,0 +1,86 @@
+"""Executors run tasks: here in this process, or in a pool of worker processes.
+
+Both call the engine's `run_task`; stages never know which executor runs them."""
+
+from __future__ import annotations
+
+import multiprocessing
+import queue
+from collections.abc import Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import asdict
+from pathlib import Path
+
+from tqdm import tqdm
+
+from spfactory.core.engine import Pipeline, Task, TaskResult, recipe_from_json, run_task
+
+
+class LocalExecutor:
+    def __init__(self, workers: int):
+        self.workers = workers
+
+    def run(self, recipe, tasks: list[Task], output: Path, progress: bool, skipped: int = 0) -> Iterator[TaskResult]:
+        if not tasks:
+            return
+        bar = tqdm(
+            total=sum(len(t.items) for t in tasks),
+            unit="item",
+            desc=f"{recipe.name} ({len(tasks)} tasks" + (f", {skipped} already done)" if skipped else ")"),
+            disable=not progress,
+            dynamic_ncols=True,
+        )
+        samples = 0
+        with bar:
+            for result in self._results(recipe, tasks, output, bar):
+                samples += result.samples
+                bar.set_postfix(samples=samples, refresh=False)
+                yield result
+
+    def _results(self, recipe, tasks, output, bar) -> Iterator[TaskResult]:
+        if self.workers == 1:
+            pipeline = Pipeline(recipe)
+            for task in tasks:
+                yield run_task(pipeline, task, output, on_items=bar.update)
+            return
+        # spawn, not fork: simulator and model libraries do not survive a fork reliably
+        context = multiprocessing.get_context("spawn")
+        ticks = context.Queue()
+        recipe_json = recipe.model_dump(mode="json")
+        with ProcessPoolExecutor(
+            self.workers, mp_context=context, initializer=_init_worker, initargs=(recipe_json, ticks)
+        ) as pool:
+            pending = {pool.submit(_run_in_worker, asdict(task), str(output)) for task in tasks}
+            while pending:
+                finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                _drain(ticks, bar)
+                for future in finished:
+                    yield TaskResult(**{k: v for k, v in future.result().items() if k != "samples"})
+            _drain(ticks, bar)
+
+
+def _drain(ticks, bar) -> None:
+    while True:
+        try:
+            bar.update(ticks.get_nowait())
+        except queue.Empty:
+            return
+
+
+_worker_pipeline: Pipeline | None = None
+_worker_ticks = None
+
+
+def _init_worker(recipe_json: dict, ticks) -> None:
+    global _worker_pipeline, _worker_ticks
+    _worker_pipeline = Pipeline(recipe_from_json(recipe_json))
+    _worker_ticks = ticks
+
+
+def _run_in_worker(task: dict, output: str) -> dict:
+    result = run_task(_worker_pipeline, Task(**task), Path(output), on_items=_worker_ticks.put)
+    return asdict(result)
+
+
+def executor_for(config) -> LocalExecutor:
+    return LocalExecutor(config.workers)

@@ -1,0 +1,178 @@
+"""Recipes: YAML files that say what to make, validated before any work starts.
+
+The recipe model is assembled from the registered sources and stages (each brings its own
+typed parameters), so `schemas/recipe.schema.json` is generated from the same classes that
+validate. Errors name the file, the key path and what was expected."""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError, create_model
+
+from spfactory.core import registry
+
+
+class RecipeError(ValueError):
+    """A recipe that cannot be run; the message says where and what to change."""
+
+
+class Params(BaseModel):
+    """Base of every component's parameters: unknown keys are errors, not silently ignored."""
+
+    model_config = ConfigDict(extra="forbid")
+
+
+class ShardLimits(Params):
+    max_samples: int = Field(1000, ge=1, description="samples per shard before a new part starts")
+    max_megabytes: float = Field(1024, gt=0, description="shard size before a new part starts")
+
+
+class ExecutorConfig(Params):
+    kind: Literal["local"] = Field("local", description="where tasks run: local (a process pool)")
+    workers: int = Field(1, ge=1, description="processes; 1 runs tasks in this process")
+
+
+def _component_union(kind: str, key: str):
+    """A tagged union of the parameter models of every registered `kind`, keyed by `key`."""
+    members = []
+    for tag_name, cls in registry.components(kind).items():
+        fields: dict[str, Any] = {key: (Literal[cls.name], ...)}
+        if getattr(cls, "backend", None):
+            fields["backend"] = (Literal[cls.backend], ...)
+        model = create_model(f"{cls.__name__}Config", __base__=cls.Params, __doc__=cls.__doc__, **fields)
+        members.append(Annotated[model, Tag(tag_name)])
+
+    def discriminate(value: Any) -> str | None:
+        if isinstance(value, dict):
+            return registry.tag(value.get(key), value.get("backend")) if value.get(key) else None
+        return registry.tag(getattr(value, key), getattr(value, "backend", None))
+
+    return Annotated[Union[tuple(members)], Discriminator(discriminate)]
+
+
+@functools.cache
+def recipe_model() -> type[BaseModel]:
+    return create_model(
+        "Recipe",
+        __base__=Params,
+        __doc__="An spfactory recipe (see README: Recipe reference).",
+        name=(str, Field(description="recipe name, recorded in every sample's provenance")),
+        description=(str, ""),
+        seed=(int, Field(0, description="all randomness derives from this")),
+        output=(str, Field(description="output folder (relative to the working directory)")),
+        shards=(ShardLimits, ShardLimits()),
+        executor=(ExecutorConfig, ExecutorConfig()),
+        categories=(list[str], Field(min_length=1, description="object categories to produce")),
+        source=(_component_union("source", "kind"), Field(description="where items come from")),
+        stages=(list[_component_union("stage", "stage")], Field(description="steps applied in order")),
+    )
+
+
+def recipe_schema() -> dict:
+    schema = recipe_model().model_json_schema()
+    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    return schema
+
+
+def apply_override(raw: dict, assignment: str) -> None:
+    """Apply one `--set a.b.c=value` (value parsed as YAML) to a raw recipe dict in place.
+
+    List items are addressed by index or, for `stages`, by stage name."""
+    if "=" not in assignment:
+        raise RecipeError(f"--set {assignment!r}: expected KEY.PATH=VALUE, e.g. --set seed=3")
+    path, text = assignment.split("=", 1)
+    keys = path.strip().split(".")
+    node: Any = raw
+    for i, key in enumerate(keys):
+        last = i == len(keys) - 1
+        if isinstance(node, list):
+            index = _list_index(node, key, path)
+            if last:
+                node[index] = yaml.safe_load(text)
+            node = node[index]
+        elif isinstance(node, dict):
+            if last:
+                node[key] = yaml.safe_load(text)
+            else:
+                node = node.setdefault(key, {})
+        else:
+            raise RecipeError(f"--set {path}: {'.'.join(keys[:i])} is a value, not a section")
+
+
+def _list_index(items: list, key: str, path: str) -> int:
+    if key.lstrip("-").isdigit():
+        return int(key)
+    named = [i for i, item in enumerate(items) if isinstance(item, dict) and item.get("stage") == key]
+    if len(named) != 1:
+        raise RecipeError(f"--set {path}: no single list item named {key!r}; use its index")
+    return named[0]
+
+
+def load_recipe(path: str | Path, overrides: tuple[str, ...] | list[str] = ()):
+    path = Path(path)
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise RecipeError(f"{path}: no such recipe file") from None
+    except yaml.YAMLError as error:
+        raise RecipeError(f"{path}: not valid YAML: {error}") from None
+    if not isinstance(raw, dict):
+        raise RecipeError(f"{path}: a recipe is a YAML mapping (key: value lines), got {type(raw).__name__}")
+    for assignment in overrides:
+        apply_override(raw, assignment)
+    return validate_recipe(raw, origin=str(path))
+
+
+def validate_recipe(raw: dict, origin: str = "<recipe>"):
+    try:
+        return recipe_model().model_validate(raw)
+    except ValidationError as error:
+        lines = [_describe(origin, e, raw) for e in error.errors(include_url=False)]
+        count = f"{len(lines)} problems" if len(lines) > 1 else "1 problem"
+        raise RecipeError(f"{origin}: invalid recipe ({count}):\n  " + "\n  ".join(lines)) from None
+
+
+def _describe(origin: str, error: dict, raw: dict) -> str:
+    loc = [part for part in error["loc"] if not (isinstance(part, str) and part in _tags())]
+    where = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in loc).lstrip(".") or "(top level)"
+    kind = error["type"]
+    if kind == "union_tag_invalid":
+        value = _at(raw, loc)
+        key = "stage" if loc and loc[0] == "stages" else "kind"
+        what = "stage" if key == "stage" else loc[0]
+        try:
+            registry.lookup("stage" if key == "stage" else "source", value.get(key), value.get("backend"))
+        except registry.UnknownComponent as unknown:
+            return f"{where}.{key}: {unknown}"
+        return f"{where}: not a valid {what}"
+    if kind == "union_tag_not_found":
+        key = "stage" if loc and loc[0] == "stages" else "kind"
+        return f"{where}: missing key {key!r} (which {key} to run)"
+    if kind == "missing":
+        return f"{where}: missing required key"
+    if kind == "extra_forbidden":
+        return f"{where}: unknown key (check its spelling; the README lists the valid keys)"
+    return f"{where}: {error['msg'].lower()}, got {error.get('input')!r}"
+
+
+@functools.cache
+def _tags() -> frozenset[str]:
+    return frozenset(registry.components("source")) | frozenset(registry.components("stage"))
+
+
+def _at(raw: Any, loc: list) -> Any:
+    for part in loc:
+        raw = raw[part]
+    return raw
+
+
+def recipe_hash(recipe) -> str:
+    """What the samples depend on: everything but where they go and how many processes run."""
+    data = recipe.model_dump(mode="json", exclude={"output", "executor"})
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]

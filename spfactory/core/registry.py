@@ -1,0 +1,69 @@
+"""Stages and sources by name, so recipes can pick them.
+
+Components register themselves with the decorators below when their module is imported.
+Built-in modules are found through the `spfactory.components` entry point group in
+pyproject.toml, so the core never imports the layers above it, and other packages can add
+their own stages the same way."""
+
+from __future__ import annotations
+
+from importlib.metadata import entry_points
+from typing import TypeVar
+
+T = TypeVar("T", bound=type)
+
+_KINDS = ("source", "stage")
+_registry: dict[str, dict[str, type]] = {kind: {} for kind in _KINDS}
+_loaded = False
+
+
+class UnknownComponent(LookupError):
+    """A recipe named a stage, backend or source that is not registered."""
+
+
+def tag(name: str, backend: str | None) -> str:
+    return f"{name}:{backend}" if backend else name
+
+
+def _register(kind: str):
+    def decorator(cls: T) -> T:
+        key = tag(cls.name, getattr(cls, "backend", None))
+        existing = _registry[kind].get(key)
+        if existing is not None and existing is not cls:
+            raise ValueError(f"two {kind}s registered as {key!r}: {existing.__module__} and {cls.__module__}")
+        _registry[kind][key] = cls
+        return cls
+
+    return decorator
+
+
+register_source = _register("source")
+register_stage = _register("stage")
+
+
+def load_components() -> None:
+    """Import every module listed under the `spfactory.components` entry point group."""
+    global _loaded
+    if not _loaded:
+        for entry in entry_points(group="spfactory.components"):
+            entry.load()
+        _loaded = True
+
+
+def components(kind: str) -> dict[str, type]:
+    load_components()
+    return dict(sorted(_registry[kind].items()))
+
+
+def lookup(kind: str, name: str, backend: str | None = None) -> type:
+    """The class registered for `name` (and `backend`), or an error listing the valid ones."""
+    known = components(kind)
+    key = tag(name, backend)
+    if key in known:
+        return known[key]
+    backends = sorted(k.split(":", 1)[1] for k in known if k.startswith(name + ":"))
+    if backends:
+        wanted = f"backend {backend!r}" if backend else "a backend"
+        raise UnknownComponent(f"{kind} {name!r} needs {wanted} from: {', '.join(backends)}")
+    names = sorted({k.split(":", 1)[0] for k in known})
+    raise UnknownComponent(f"unknown {kind} {name!r}; valid {kind}s: {', '.join(names)}")

@@ -1,0 +1,16 @@
+"""Read spfactory shards in your own training code.
+
+    from spfactory.data import SPDataset, collate
+    dataset = SPDataset("out/sim-demo", split="train", shuffle=True, seed=0, as_tensors=True)
+    loader = torch.utils.data.DataLoader(dataset, batch_size=8, num_workers=2, collate_fn=collate)
+
+Each sample is a dict: `image` (the scene without the object), `image_with_object`, `target`
+(the SP mask: union of the objects' masks), `category`, `objects` (with decoded masks),
+`receptacles`, `receptacle_ids`, `surface`, `depth` (metres), `camera`, `key`, `meta`.
+Shards are split explicitly: first across ranks (distributed training), then across DataLoader
+workers, after a seeded shuffle of the shard list that changes with `set_epoch`."""
+
+from spfactory.data.decode import decode_sample
+from spfactory.data.dataset import SPDataset, collate, shard_paths
+
+__all__ = ["SPDataset", "collate", "decode_sample", "shard_paths"]

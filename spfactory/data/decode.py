@@ -1,0 +1,73 @@
+"""Turning the raw files of one sample (bytes by extension) into arrays."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+
+from spfactory.core.masks import decode_rle
+
+
+def _image(data: bytes, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
+    array = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
+    if array is None:
+        raise ValueError("corrupt image data")
+    return array
+
+
+def _rgb(data: bytes) -> np.ndarray:
+    return np.ascontiguousarray(_image(data, cv2.IMREAD_COLOR)[..., ::-1])
+
+
+def decode_sample(raw: dict, as_tensors: bool = False) -> dict:
+    """Decode a WebDataset sample dict ({"__key__", "jpg", "json", ...: bytes}) to arrays.
+
+    With `as_tensors`, images become float CHW tensors in [0, 1] and masks float 1xHxW."""
+    meta = json.loads(raw["json"])
+    objects = [{**o, "mask": decode_rle(o["mask"])} for o in meta["objects"]]
+    shape = (meta["height"], meta["width"])
+    target = np.zeros(shape, bool)
+    for obj in objects:
+        target |= obj["mask"]
+    camera = meta.get("camera")
+    sample = {
+        "key": raw["__key__"],
+        "image": _rgb(raw["jpg"] if "jpg" in raw else raw["png"]),
+        "image_with_object": _rgb(raw["orig.jpg"]) if "orig.jpg" in raw else None,
+        "target": target,
+        "category": objects[0]["category"] if objects else None,
+        "objects": objects,
+        "receptacles": meta.get("receptacles", []),
+        "receptacle_ids": _image(raw["receptacles.png"]) if "receptacles.png" in raw else None,
+        "surface": _image(raw["surface.png"]) > 0 if "surface.png" in raw else None,
+        "depth": _image(raw["depth.png"]).astype(np.float32) / 1000.0 if "depth.png" in raw else None,
+        "camera": None
+        if camera is None
+        else {
+            "K": np.asarray(camera["K"], np.float64),
+            "world_from_camera": None
+            if camera.get("world_from_camera") is None
+            else np.asarray(camera["world_from_camera"], np.float64),
+        },
+        "meta": meta,
+    }
+    return to_tensors(sample) if as_tensors else sample
+
+
+def to_tensors(sample: dict) -> dict:
+    import torch
+
+    out = dict(sample)
+    for name in ("image", "image_with_object"):
+        if sample[name] is not None:
+            out[name] = torch.from_numpy(sample[name]).permute(2, 0, 1).float().div_(255)
+    for name in ("target", "surface"):
+        if sample[name] is not None:
+            out[name] = torch.from_numpy(sample[name]).float()[None]
+    if sample["depth"] is not None:
+        out["depth"] = torch.from_numpy(sample["depth"])[None]
+    if sample["receptacle_ids"] is not None:
+        out["receptacle_ids"] = torch.from_numpy(sample["receptacle_ids"].astype(np.int64))
+    return out

@@ -1,0 +1,31 @@
+"""The JSON Schemas in schemas/, generated from the classes that validate recipes and samples."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from spfactory.core.recipe import recipe_schema
+from spfactory.core.sample import SampleMeta
+
+
+def sample_schema() -> dict:
+    schema = SampleMeta.model_json_schema()
+    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    return schema
+
+
+def schema_texts() -> dict[str, str]:
+    return {
+        name: json.dumps(schema, indent=2, sort_keys=True) + "\n"
+        for name, schema in (("recipe.schema.json", recipe_schema()), ("sample.schema.json", sample_schema()))
+    }
+
+
+def write_schemas(folder: Path) -> list[Path]:
+    folder.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, text in schema_texts().items():
+        (folder / name).write_text(text)
+        written.append(folder / name)
+    return written

@@ -1,0 +1,1 @@
+"""Stages that work on any sample, whatever produced it."""
