@@ -90,19 +90,25 @@ class ShardWriter:
         self.shards: list[ShardInfo] = []
         self._tar: wds.TarWriter | None = None
         self._file: _HashingFile | None = None
-        self._count = 0
+        self._count = self._bytes = 0
 
-    def write(self, sample: Sample) -> None:
+    def write(self, sample: Sample) -> int:
+        """Write one sample; returns the bytes it takes in the tar."""
         SampleMeta.model_validate(sample.meta)
         record = {"__key__": sample.key, "json": encode_file("json", sample.meta)}
         for ext, value in sample.files.items():
             record[ext] = encode_file(ext, value)
-        if self._tar is not None and (self._count >= self.max_samples or self._file.size >= self.max_bytes):
+        if self._tar is not None and (self._count >= self.max_samples or self._bytes >= self.max_bytes):
             self._finish_part()
         if self._tar is None:
             self._start_part()
         self._tar.write(record)
+        # tar members: a 512-byte header plus the data padded to 512 (the stream buffers,
+        # so the file size lags behind; this is exact)
+        size = sum(512 + -(-len(data) // 512) * 512 for name, data in record.items() if name != "__key__")
         self._count += 1
+        self._bytes += size
+        return size
 
     def close(self) -> list[ShardInfo]:
         if self._tar is not None:
@@ -116,7 +122,7 @@ class ShardWriter:
         self._file = _HashingFile(self.root / (self._part_name() + ".tmp"))
         # A fixed mtime makes the same samples give byte-identical tars (stable checksums).
         self._tar = wds.TarWriter(self._file, encoder=False, mtime=0)
-        self._count = 0
+        self._count = self._bytes = 0
 
     def _finish_part(self) -> None:
         self._tar.close()

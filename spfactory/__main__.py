@@ -1,0 +1,3 @@
+from spfactory.cli import app
+
+app(prog_name="spfactory")

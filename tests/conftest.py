@@ -1,0 +1,39 @@
+"""Shared fixtures: small recipes and one synthetic run per session."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import pytest
+
+from spfactory.core.engine import run_recipe
+from spfactory.core.recipe import validate_recipe
+
+SYNTHETIC_RECIPE = {
+    "name": "synthetic-test",
+    "seed": 7,
+    "output": "unused",
+    "categories": ["vase", "book", "laptop"],
+    "shards": {"max_samples": 10},
+    "source": {"kind": "synthetic", "samples": 60, "samples_per_task": 15, "val_fraction": 0.25},
+    "stages": [
+        {"stage": "draw_tabletop", "size": 64},
+        {"stage": "object_area", "min_fraction": 0.01, "max_fraction": 0.08},
+    ],
+}
+
+
+def synthetic_recipe(output: Path, **changes):
+    raw = copy.deepcopy(SYNTHETIC_RECIPE)
+    raw["output"] = str(output)
+    raw.update(changes)
+    return validate_recipe(raw)
+
+
+@pytest.fixture(scope="session")
+def synthetic_run(tmp_path_factory) -> Path:
+    """The output folder of one finished synthetic run (60 pictures, 4 tasks, some rejects)."""
+    output = tmp_path_factory.mktemp("synthetic") / "run"
+    run_recipe(synthetic_recipe(output), progress=False)
+    return output

@@ -1,0 +1,164 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from spfactory.core.engine import OutputConflict, derive_seed, run_recipe
+from spfactory.core.masks import decode_rle
+from spfactory.data import SPDataset
+from tests.conftest import SYNTHETIC_RECIPE, synthetic_recipe
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def manifest(output: Path) -> dict:
+    return json.loads((output / "manifest.json").read_text())
+
+
+def sample_digest(output: Path) -> dict[str, tuple]:
+    """key -> (category, target mask bytes) for every sample of a run."""
+    return {
+        s["key"]: (s["category"], np.packbits(s["target"]).tobytes())
+        for s in SPDataset(output, split=None)
+    }
+
+
+def test_a_run_writes_shards_manifest_stats_and_rejects(synthetic_run):
+    m = manifest(synthetic_run)
+    stats = json.loads((synthetic_run / "stats.json").read_text())
+    rejects = [json.loads(line) for line in (synthetic_run / "rejects.jsonl").read_text().splitlines()]
+    assert m["complete"] and stats["tasks"] == {"planned": 4, "finished": 4}
+    # nothing disappears: every picture is either a sample or a reject
+    assert stats["samples"] + stats["rejected"] == 60 == stats["stages"]["source"]["items_out"]
+    assert len(rejects) == stats["rejected"] > 0
+    assert {r["stage"] for r in rejects} == {"object_area"}
+    assert all(r["reason"].startswith("object area below 0.01") for r in rejects)
+    assert sum(s["samples"] for s in m["shards"]) == stats["samples"]
+    assert m["splits"]["train"] + m["splits"]["val"] == stats["samples"]
+    assert all(s["samples"] <= 10 for s in m["shards"])
+    assert {s["split"] for s in m["shards"]} == {"train", "val"}
+    # the rejected pictures really are the small ones
+    for reject in rejects:
+        assert min(reject["detail"]["fractions"]) < 0.01
+
+
+def test_samples_record_provenance_and_split(synthetic_run):
+    for sample in SPDataset(synthetic_run, split="val"):
+        provenance = sample["meta"]["provenance"]
+        assert sample["meta"]["split"] == "val"
+        assert provenance["recipe"] == "synthetic-test"
+        assert provenance["recipe_hash"] == manifest(synthetic_run)["recipe_hash"]
+        assert [s["stage"] for s in provenance["stages"]] == ["draw_tabletop", "object_area"]
+        assert provenance["stages"][1]["params"] == {"min_fraction": 0.01, "max_fraction": 0.08}
+
+
+def test_rerun_keeps_finished_shards_and_redoes_missing_ones(synthetic_run, tmp_path):
+    output = tmp_path / "run"
+    recipe = synthetic_recipe(output)
+    run_recipe(recipe, progress=False)
+    first = manifest(output)
+    # resume works per task (a task = one group of shard parts): lose one part of the 2nd task
+    by_task = {}
+    for shard in first["shards"]:
+        by_task.setdefault(Path(shard["path"]).name.rsplit("-", 1)[0], []).append(output / shard["path"])
+    (kept, *_), (_, victim, *_) = by_task["train-000000"], by_task["train-000001"]
+    victim.unlink()
+    kept_mtime = kept.stat().st_mtime_ns
+    run_recipe(recipe, progress=False)
+    assert victim.exists() and kept.stat().st_mtime_ns == kept_mtime
+    assert manifest(output)["shards"] == first["shards"]
+
+
+def test_same_recipe_and_seed_give_identical_shards_any_worker_count(synthetic_run, tmp_path):
+    output = tmp_path / "two-workers"
+    recipe = synthetic_recipe(output, executor={"kind": "local", "workers": 2})
+    run_recipe(recipe, progress=False)
+    assert manifest(output)["shards"] == manifest(synthetic_run)["shards"]  # checksums included
+
+
+def test_another_seed_gives_other_samples(synthetic_run, tmp_path):
+    output = tmp_path / "seed8"
+    run_recipe(synthetic_recipe(output, seed=8), progress=False)
+    theirs, ours = sample_digest(output), sample_digest(synthetic_run)
+    common = set(theirs) & set(ours)
+    assert common and any(theirs[k] != ours[k] for k in common)
+
+
+def test_task_seeds_are_stable_and_distinct():
+    assert derive_seed(0, "train-000000") == derive_seed(0, "train-000000")
+    assert len({derive_seed(0, f"train-{i:06d}") for i in range(100)} | {derive_seed(1, "train-000000")}) == 101
+
+
+def test_output_of_another_recipe_is_refused_unless_overwrite(synthetic_run, tmp_path):
+    output = tmp_path / "run"
+    run_recipe(synthetic_recipe(output), progress=False)
+    other = synthetic_recipe(output, seed=99)
+    with pytest.raises(OutputConflict, match="different recipe"):
+        run_recipe(other, progress=False)
+    run_recipe(other, overwrite=True, progress=False)
+    assert manifest(output)["recipe"]["seed"] == 99
+    stranger = tmp_path / "not-ours"
+    stranger.mkdir()
+    (stranger / "thesis.tex").write_text("keep me")
+    with pytest.raises(OutputConflict, match="not made by spfactory"):
+        run_recipe(synthetic_recipe(stranger), progress=False)
+    assert (stranger / "thesis.tex").exists()
+
+
+@pytest.mark.slow
+def test_kill_9_mid_run_then_rerun_gives_exactly_the_uninterrupted_samples(tmp_path):
+    raw = json.loads(json.dumps(SYNTHETIC_RECIPE))
+    raw["source"].update(samples=600, samples_per_task=20)
+    raw["stages"][0]["size"] = 256  # slow enough to be caught mid-run
+    raw["shards"] = {"max_samples": 7}
+    recipes = {}
+    for name in ("killed", "whole"):
+        raw["output"] = str(tmp_path / name)
+        recipes[name] = tmp_path / f"{name}.yaml"
+        recipes[name].write_text(yaml.safe_dump(raw))
+    command = [sys.executable, "-m", "spfactory", "build"]
+    subprocess.run([*command, str(recipes["whole"])], check=True, capture_output=True, cwd=ROOT)
+
+    victim = subprocess.Popen([*command, str(recipes["killed"])], cwd=ROOT, stderr=subprocess.DEVNULL)
+    markers = tmp_path / "killed" / ".spfactory" / "tasks"
+    deadline = time.time() + 120
+    while len(list(markers.glob("*.json"))) < 3 and time.time() < deadline:
+        time.sleep(0.02)
+    os.kill(victim.pid, signal.SIGKILL)
+    victim.wait()
+    finished = len(list(markers.glob("*.json")))
+    assert 3 <= finished < 30, "the run was not caught mid-way"
+    shards = tmp_path / "killed" / "shards"
+    # a partial tar never carries a final name: every *.tar is complete and listed by a marker
+    listed = {Path(s["path"]).name for m in markers.glob("*.json") for s in json.loads(m.read_text())["shards"]}
+    for tar in shards.glob("*.tar"):
+        task = tar.name.rsplit("-", 1)[0]
+        assert tar.name in listed or not (markers / f"{task}.json").exists()
+
+    subprocess.run([*command, str(recipes["killed"])], check=True, capture_output=True, cwd=ROOT)
+    assert manifest(tmp_path / "killed")["shards"] == manifest(tmp_path / "whole")["shards"]
+    assert sorted(p.name for p in shards.iterdir()) == sorted(p.name for p in (tmp_path / "whole" / "shards").iterdir())
+    killed, whole = sample_digest(tmp_path / "killed"), sample_digest(tmp_path / "whole")
+    assert killed == whole and len(killed) == manifest(tmp_path / "whole")["splits"]["train"] + manifest(tmp_path / "whole")["splits"]["val"]
+    rejects = (tmp_path / "killed" / "rejects.jsonl").read_text()
+    assert rejects == (tmp_path / "whole" / "rejects.jsonl").read_text()
+
+
+def test_a_stage_error_becomes_a_reject_and_the_run_goes_on(tmp_path):
+    # size 16 makes draw_tabletop fail inside numpy for some pictures (empty ranges)
+    output = tmp_path / "tiny"
+    stats = run_recipe(synthetic_recipe(output, stages=[{"stage": "draw_tabletop", "size": 16}]), progress=False)
+    rejects = [json.loads(line) for line in (output / "rejects.jsonl").read_text().splitlines()]
+    assert stats["samples"] + stats["rejected"] == 60
+    for reject in rejects:
+        assert reject["stage"] == "draw_tabletop" and reject["reason"].startswith("ValueError")
+    for sample in SPDataset(output, split=None):
+        mask = decode_rle(sample["meta"]["objects"][0]["mask"])
+        assert mask.any()

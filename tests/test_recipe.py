@@ -1,0 +1,133 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from spfactory.core.recipe import RecipeError, apply_override, load_recipe
+from spfactory.schemas import schema_texts
+from tests.conftest import SYNTHETIC_RECIPE
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def write(tmp_path, raw) -> Path:
+    path = tmp_path / "recipe.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return path
+
+
+def broken(**changes) -> dict:
+    raw = json.loads(json.dumps(SYNTHETIC_RECIPE))
+    for dotted, value in changes.items():
+        node = raw
+        *parents, last = dotted.split("__")
+        for key in parents:
+            node = node[int(key)] if key.isdigit() else node[key]
+        if value is None:
+            del node[int(last) if last.isdigit() else last]
+        else:
+            node[int(last) if last.isdigit() else last] = value
+    return raw
+
+
+def error_of(tmp_path, raw) -> str:
+    with pytest.raises(RecipeError) as caught:
+        load_recipe(write(tmp_path, raw))
+    return str(caught.value)
+
+
+def test_a_valid_recipe_loads_with_defaults(tmp_path):
+    recipe = load_recipe(write(tmp_path, SYNTHETIC_RECIPE))
+    assert recipe.executor.workers == 1
+    assert recipe.stages[0].size == 64
+    assert recipe.shards.max_megabytes == 1024
+
+
+def test_wrong_type_names_file_key_path_and_expectation(tmp_path):
+    message = error_of(tmp_path, broken(stages__0__size="big"))
+    assert str(tmp_path / "recipe.yaml") in message
+    assert "stages[0].size: input should be a valid integer" in message
+    assert "'big'" in message
+
+
+def test_missing_key_and_unknown_key(tmp_path):
+    assert "(top level)" not in error_of(tmp_path, broken(name=None))
+    assert "name: missing required key" in error_of(tmp_path, broken(name=None))
+    assert "stages[1].max_fractoin: unknown key" in error_of(tmp_path, broken(stages__1__max_fractoin=0.1))
+
+
+def test_unknown_stage_lists_the_valid_ones(tmp_path):
+    message = error_of(tmp_path, broken(stages__0__stage="draw"))
+    assert "stages[0].stage: unknown stage 'draw'; valid stages:" in message
+    assert "draw_tabletop" in message and "object_area" in message
+
+
+def test_unknown_source_lists_the_valid_ones(tmp_path):
+    message = error_of(tmp_path, broken(source__kind="laion"))
+    assert "source.kind: unknown source 'laion'; valid sources:" in message and "synthetic" in message
+
+
+def test_range_checks(tmp_path):
+    message = error_of(tmp_path, broken(stages__1__max_fraction=3))
+    assert "stages[1].max_fraction: input should be less than or equal to 1, got 3" in message
+
+
+def test_not_yaml_and_not_a_mapping(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text("name: [unclosed\n")
+    with pytest.raises(RecipeError, match="not valid YAML"):
+        load_recipe(path)
+    path.write_text("- a\n- b\n")
+    with pytest.raises(RecipeError, match="a recipe is a YAML mapping"):
+        load_recipe(path)
+    with pytest.raises(RecipeError, match="no such recipe file"):
+        load_recipe(tmp_path / "missing.yaml")
+
+
+def test_set_overrides_by_path_stage_name_and_index(tmp_path):
+    recipe = load_recipe(
+        write(tmp_path, SYNTHETIC_RECIPE),
+        ["seed=3", "stages.draw_tabletop.size=32", "stages.1.max_fraction=0.5", "executor.workers=2"],
+    )
+    assert (recipe.seed, recipe.stages[0].size, recipe.stages[1].max_fraction) == (3, 32, 0.5)
+    assert recipe.executor.workers == 2
+    raw = json.loads(json.dumps(SYNTHETIC_RECIPE))
+    with pytest.raises(RecipeError, match="no single list item named 'nope'"):
+        apply_override(raw, "stages.nope.size=3")
+    with pytest.raises(RecipeError, match="expected KEY.PATH=VALUE"):
+        apply_override(raw, "seed")
+
+
+def test_cli_invalid_recipe_exits_2_with_one_message_and_no_traceback(tmp_path):
+    path = write(tmp_path, broken(stages__0__size="big"))
+    done = subprocess.run(
+        [sys.executable, "-m", "spfactory", "validate", str(path)], capture_output=True, text=True, cwd=ROOT
+    )
+    assert done.returncode == 2
+    assert "Traceback" not in done.stderr
+    assert done.stderr.startswith("spfactory: ") and "stages[0].size" in done.stderr
+
+
+def test_cli_validate_prints_the_resolved_recipe(tmp_path):
+    done = subprocess.run(
+        [sys.executable, "-m", "spfactory", "validate", str(write(tmp_path, SYNTHETIC_RECIPE)), "--set", "seed=5"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["seed"] == 5
+
+
+def test_committed_schemas_are_up_to_date():
+    for name, text in schema_texts().items():
+        committed = (ROOT / "schemas" / name).read_text()
+        assert committed == text, f"schemas/{name} is stale: run `spfactory schema` and commit the result"
+
+
+@pytest.mark.parametrize("recipe", sorted((ROOT / "recipes").glob("*.yaml")), ids=lambda p: p.name)
+def test_every_shipped_recipe_is_valid(recipe):
+    load_recipe(recipe)
