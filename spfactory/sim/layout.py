@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -128,11 +129,19 @@ def scene_rng(scene_id: str, seed: int) -> np.random.Generator:
     return np.random.default_rng([seed, digest])
 
 
-def generate_scene(scene_id: str, seed: int, num_objects: int = 6) -> SceneSpec:
+def generate_scene(
+    scene_id: str, seed: int, num_objects: int = 6, categories: Sequence[str] | None = None
+) -> SceneSpec:
     """A room with 4-7 receptacles and up to `num_objects` objects on valid receptacles.
 
-    Fewer objects are placed (with a warning) only when no free valid spot is left.
+    `categories` limits the object categories drawn (default: all of OBJECT_CATEGORIES); the
+    room then always has at least one receptacle valid for one of them. Fewer objects are
+    placed (with a warning) only when no free valid spot is left.
     """
+    categories = sorted(OBJECT_CATEGORIES) if categories is None else sorted(set(categories))
+    unknown = set(categories) - set(OBJECT_CATEGORIES)
+    if unknown or not categories:
+        raise ValueError(f"object categories must be a non-empty subset of {sorted(OBJECT_CATEGORIES)}, got {categories}")
     rng = scene_rng(scene_id, seed)
     room = Room(
         width=float(rng.uniform(4.0, 7.0)),
@@ -141,8 +150,8 @@ def generate_scene(scene_id: str, seed: int, num_objects: int = 6) -> SceneSpec:
         floor_color=jitter_color(_FLOOR_COLORS[rng.integers(len(_FLOOR_COLORS))], rng),
         wall_color=jitter_color(_WALL_COLORS[rng.integers(len(_WALL_COLORS))], rng, amount=0.05),
     )
-    receptacles = _place_receptacles(room, rng)
-    objects = _place_objects(room, receptacles, num_objects, rng)
+    receptacles = _place_receptacles(room, categories, rng)
+    objects = _place_objects(room, receptacles, categories, num_objects, rng)
     if len(objects) < num_objects:
         log.warning("scene %s seed %d: placed %d of %d objects", scene_id, seed, len(objects), num_objects)
     return SceneSpec(scene_id, seed, room, tuple(receptacles), tuple(objects))
@@ -214,11 +223,17 @@ def _free_pose(room: Room, rel: np.ndarray, rng: np.random.Generator) -> tuple[f
     return float(rng.uniform(lo[0], hi[0])), float(rng.uniform(lo[1], hi[1]))
 
 
-def _place_receptacles(room: Room, rng: np.random.Generator) -> list[ReceptacleSpec]:
+def _place_receptacles(room: Room, object_categories: list[str], rng: np.random.Generator) -> list[ReceptacleSpec]:
     target = int(rng.integers(MIN_RECEPTACLES, MAX_RECEPTACLES + 1))
     placed: list[ReceptacleSpec] = []
-    # All categories in random order; ones that do not fit are skipped for later ones.
-    for name in rng.permutation(sorted(RECEPTACLE_CATEGORIES)):
+    # All categories in random order, led by one that some wanted object can stand on (it is
+    # placed first, in an empty room, so it always fits); ones that do not fit are skipped.
+    needed = sorted({r for c in object_categories for r in VALID_RECEPTACLES[c]} - {FLOOR})
+    order = [str(c) for c in rng.permutation(sorted(RECEPTACLE_CATEGORIES))]
+    if needed:
+        first = str(needed[rng.integers(len(needed))])
+        order = [first] + [c for c in order if c != first]
+    for name in order:
         if len(placed) == target:
             break
         spec = _place_receptacle(str(name), len(placed) + 1, room, placed, rng)
@@ -277,10 +292,12 @@ def _slots_for(category: str, room: Room, receptacles: list[ReceptacleSpec]) -> 
 
 
 def _place_objects(
-    room: Room, receptacles: list[ReceptacleSpec], num_objects: int, rng: np.random.Generator
+    room: Room, receptacles: list[ReceptacleSpec], categories: list[str], num_objects: int, rng: np.random.Generator
 ) -> list[ObjectSpec]:
     present = {r.category for r in receptacles} | {FLOOR}
-    available = sorted(c for c, valid in VALID_RECEPTACLES.items() if present & set(valid))
+    available = [c for c in categories if present & set(VALID_RECEPTACLES[c])]
+    if not available:
+        return []
     placed: list[ObjectSpec] = []
     for _ in range(num_objects * 4):  # a few spare draws for categories that find no room
         if len(placed) == num_objects:

@@ -229,16 +229,19 @@ def bed(size: Size, colors: Colors) -> ReceptacleModel:
 
 def couch(size: Size, colors: Colors) -> ReceptacleModel:
     w, d, h = size
-    seat_h, seat_t, arm_w, arm_h, back_d = 0.44, 0.12, 0.16, 0.62, 0.22
-    base_h = seat_h - seat_t
+    leg_h, seat_h, seat_t, arm_w, arm_h, back_d = 0.08, 0.44, 0.12, 0.16, 0.62, 0.22
     front_d = d - back_d
+    fabric, seat_fabric = colors[0], _tint(colors[0], 1.15)
     parts = [
-        Part(_box_on((w, d, base_h), 0, 0, 0), colors[0]),
-        Part(_box_on((w, back_d, h - base_h), 0, d / 2 - back_d / 2, base_h), colors[0]),
-        Part(_box_on((w - 2 * arm_w, front_d, seat_t), 0, -d / 2 + front_d / 2, base_h), colors[1]),
+        Part(_box_on((w, d, seat_h - seat_t - leg_h), 0, 0, leg_h), fabric),
+        Part(_box_on((w, back_d, h - seat_h + seat_t), 0, d / 2 - back_d / 2, seat_h - seat_t), fabric),
+        Part(_box_on((w - 2 * arm_w, front_d, seat_t), 0, -d / 2 + front_d / 2, seat_h - seat_t), seat_fabric),
     ]
     for sx in (-1, 1):
-        parts.append(Part(_box_on((arm_w, front_d, arm_h - base_h), sx * (w / 2 - arm_w / 2), -back_d / 2, base_h), colors[0]))
+        arm = _box_on((arm_w, front_d, arm_h - seat_h + seat_t), sx * (w / 2 - arm_w / 2), -back_d / 2, seat_h - seat_t)
+        parts.append(Part(arm, fabric))
+        for sy in (-1, 1):
+            parts.append(Part(_box_on((0.05, 0.05, leg_h), sx * (w / 2 - 0.06), sy * (d / 2 - 0.06), 0), colors[1]))
     seat = Rect(-w / 2 + arm_w, -d / 2, w / 2 - arm_w, d / 2 - back_d, seat_h)
     return ReceptacleModel(parts, [seat])
 
@@ -417,7 +420,7 @@ PALETTES: dict[str, tuple[list[Color], list[Color]]] = {
     "shelf": (_WOOD, _WOOD),
     "kitchen counter": (_CABINET, _STONE),
     "bed": (_WOOD, _BEDDING),
-    "couch": (_FABRIC, _BEDDING),
+    "couch": (_FABRIC, _WOOD),
     "cushion": (_BRIGHT, _BRIGHT),
     "potted plant": (_POT, _GREENS),
     "book": (_BRIGHT + _FABRIC, _BRIGHT),
@@ -428,6 +431,10 @@ PALETTES: dict[str, tuple[list[Color], list[Color]]] = {
     "toaster": (_DEVICE + _BRIGHT[:2], _DEVICE),
     "trash can": (_DEVICE + _CABINET, _DEVICE),
 }
+
+
+def _tint(color: Color, factor: float) -> Color:
+    return tuple(float(c) for c in np.clip(np.asarray(color) * factor, 0.0, 1.0))
 
 
 def jitter_color(color: Color, rng: np.random.Generator, amount: float = 0.12) -> Color:

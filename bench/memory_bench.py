@@ -1,0 +1,54 @@
+"""Peak memory of a run and of a full read as the number of samples grows 10x.
+
+Each measurement runs in a fresh process and reports its own peak resident set size."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+CHILD = r"""
+import json, resource, sys
+from spfactory.core.engine import run_recipe
+from spfactory.core.recipe import validate_recipe
+from spfactory.data import SPDataset
+recipe = validate_recipe(json.loads(sys.argv[1]))
+if sys.argv[2] == "write":
+    run_recipe(recipe, progress=False)
+else:
+    assert sum(1 for _ in SPDataset(recipe.output, split=None)) > 0
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+"""
+
+
+def _peak_mb(recipe: dict, mode: str) -> float:
+    done = subprocess.run([sys.executable, "-c", CHILD, json.dumps(recipe), mode], capture_output=True, text=True, check=True)
+    return float(done.stdout.strip().splitlines()[-1])
+
+
+def synthetic_recipe(output: Path, samples: int) -> dict:
+    return {
+        "name": f"memory-{samples}",
+        "output": str(output),
+        "categories": ["vase", "book"],
+        "shards": {"max_samples": 200},
+        "source": {"kind": "synthetic", "samples": samples, "samples_per_task": 200, "val_fraction": 0.1},
+        "stages": [{"stage": "draw_tabletop", "size": 256}],
+    }
+
+
+def run(small: int = 1000) -> dict:
+    peaks = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for samples in (small, 10 * small):
+            recipe = synthetic_recipe(Path(tmp) / str(samples), samples)
+            peaks[samples] = {"write_mb": _peak_mb(recipe, "write"), "read_mb": _peak_mb(recipe, "read")}
+    big = peaks[10 * small]
+    return {
+        "peak_rss_mb": {str(k): {m: round(v, 1) for m, v in p.items()} for k, p in peaks.items()},
+        "write_growth_10x": round(big["write_mb"] / peaks[small]["write_mb"], 3),
+        "read_growth_10x": round(big["read_mb"] / peaks[small]["read_mb"], 3),
+    }

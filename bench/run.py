@@ -1,0 +1,34 @@
+"""`make bench`: every figure as a ratio against a baseline run side by side in this script.
+
+Writes bench/results.json and prints it. Goals (issue 2): shard write+read >= 0.9 of raw
+webdataset; render-sim >= 0.8 of a bare SAPIEN loop; peak memory flat when samples grow 10x."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+import memory_bench  # noqa: E402
+import shards_bench  # noqa: E402
+import sim_bench  # noqa: E402
+
+
+def main() -> None:
+    results = {}
+    for name, bench in (("shards", shards_bench.run), ("render_sim", sim_bench.run), ("memory", memory_bench.run)):
+        start = time.perf_counter()
+        print(f"bench {name} ...", file=sys.stderr, flush=True)
+        results[name] = bench()
+        results[name]["bench_seconds"] = round(time.perf_counter() - start, 1)
+        print(json.dumps({name: results[name]}, indent=1), flush=True)
+    out = Path(__file__).parent / "results.json"
+    out.write_text(json.dumps(results, indent=1) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,117 @@
+"""`spfactory show`: a gallery of samples with their masks overlaid (a PNG contact sheet and HTML)."""
+
+from __future__ import annotations
+
+import html
+import random
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from spfactory.data import SPDataset
+
+TARGET_COLOUR = np.array([255, 40, 40])  # red: where the object was (the SP target)
+TILE_HEIGHT = 160
+
+
+def _palette(n: int) -> np.ndarray:
+    hues = (np.arange(n) * 47) % 180
+    hsv = np.stack([hues, np.full(n, 200), np.full(n, 255)], 1).astype(np.uint8)[None]
+    return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0]
+
+
+def _outline(image: np.ndarray, mask: np.ndarray, colour) -> None:
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    cv2.drawContours(image, contours, -1, tuple(int(c) for c in colour), 1)
+
+
+def overlay_target(image: np.ndarray, target: np.ndarray) -> np.ndarray:
+    out = image.copy()
+    out[target] = (0.45 * out[target] + 0.55 * TARGET_COLOUR).astype(np.uint8)
+    _outline(out, target, (255, 255, 255))
+    return out
+
+
+def overlay_receptacles(image: np.ndarray, ids: np.ndarray, surface: np.ndarray | None) -> np.ndarray:
+    """Receptacle instances tinted by id; their upward-facing surfaces drawn brighter."""
+    out = (image * 0.5).astype(np.uint8)
+    colours = _palette(int(ids.max()) + 1)
+    for rid in np.unique(ids[ids > 0]):
+        region = ids == rid
+        out[region] = (0.4 * image[region] + 0.6 * colours[rid]).astype(np.uint8)
+        if surface is not None:
+            top = region & surface
+            out[top] = (0.2 * image[top] + 0.8 * np.minimum(colours[rid].astype(int) + 80, 255)).astype(np.uint8)
+        _outline(out, region, colours[rid])
+    return out
+
+
+def sample_tile(sample: dict) -> np.ndarray:
+    """[with object | input + SP target | receptacles + upward surfaces], with a caption."""
+    panels = [sample["image_with_object"] if sample["image_with_object"] is not None else sample["image"]]
+    panels.append(overlay_target(sample["image"], sample["target"]))
+    if sample["receptacle_ids"] is not None:
+        panels.append(overlay_receptacles(sample["image"], sample["receptacle_ids"], sample["surface"]))
+    scale = TILE_HEIGHT / sample["image"].shape[0]
+    panels = [cv2.resize(p, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) for p in panels]
+    strip = np.concatenate(panels, 1)
+    caption = np.full((22, strip.shape[1], 3), 30, np.uint8)
+    cv2.putText(caption, f"{sample['category']}  {sample['key']}", (4, 15), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (235, 235, 235), 1)
+    return np.concatenate([caption, strip], 0)
+
+
+def pick_samples(output: Path, split: str | None, count: int, seed: int) -> list[dict]:
+    """A seeded uniform pick of `count` samples, holding only those in memory (reservoir)."""
+    rng = random.Random(seed)
+    chosen: list[dict] = []
+    for i, sample in enumerate(SPDataset(output, split=split)):
+        if len(chosen) < count:
+            chosen.append(sample)
+        elif (j := rng.randint(0, i)) < count:
+            chosen[j] = sample
+    return sorted(chosen, key=lambda s: s["key"])
+
+
+def make_gallery(output: str | Path, split: str | None = None, count: int = 24, seed: int = 0) -> tuple[Path, Path]:
+    output = Path(output)
+    samples = pick_samples(output, split, count, seed)
+    if not samples:
+        raise FileNotFoundError(f"{output} has no samples to show")
+    folder = output / "gallery"
+    (folder / "tiles").mkdir(parents=True, exist_ok=True)
+    tiles = [sample_tile(s) for s in samples]
+    rows = []
+    for sample, tile in zip(samples, tiles):
+        name = f"tiles/{sample['key']}.png"
+        cv2.imwrite(str(folder / name), tile[..., ::-1])
+        rows.append((sample, name))
+    columns = 2 if tiles[0].shape[1] > 400 else 4
+    width = max(t.shape[1] for t in tiles)
+    padded = [np.pad(t, ((0, 4), (0, width - t.shape[1] + 4), (0, 0))) for t in tiles]
+    padded += [np.zeros_like(padded[0])] * (-len(padded) % columns)
+    sheet = np.concatenate([np.concatenate(padded[i : i + columns], 1) for i in range(0, len(padded), columns)], 0)
+    sheet_path = folder / "sheet.png"
+    cv2.imwrite(str(sheet_path), sheet[..., ::-1])
+    page = folder / "index.html"
+    page.write_text(_html(output, rows))
+    return sheet_path, page
+
+
+def _html(output: Path, rows: list[tuple[dict, str]]) -> str:
+    items = []
+    for sample, name in rows:
+        meta = sample["meta"]
+        receptacles = ", ".join(sorted({r["category"] for r in meta.get("receptacles", [])})) or "none"
+        items.append(
+            f'<figure><img src="{name}" loading="lazy"><figcaption><b>{html.escape(str(sample["category"]))}</b> '
+            f"&middot; {html.escape(sample['key'])} &middot; {meta['split']} &middot; source "
+            f"{html.escape(meta['source']['uri'])} &middot; receptacles: {html.escape(receptacles)}</figcaption></figure>"
+        )
+    return (
+        "<!doctype html><meta charset='utf-8'><title>spfactory gallery</title>"
+        "<style>body{font-family:sans-serif;background:#222;color:#ddd}figure{display:inline-block;margin:6px}"
+        "figcaption{font-size:12px;max-width:520px}</style>"
+        f"<h1>{html.escape(str(output))}</h1><p>Each row: the scene with the object | the model input (object removed) "
+        "with the SP target in red | receptacle instances, upward-facing surfaces brighter.</p>" + "\n".join(items)
+    )

@@ -1,0 +1,38 @@
+import cv2
+import numpy as np
+
+from spfactory.data import SPDataset
+from spfactory.show import TARGET_COLOUR, make_gallery, overlay_target, pick_samples
+
+
+def test_gallery_writes_a_sheet_tiles_and_a_page(synthetic_run):
+    sheet, page = make_gallery(synthetic_run, count=6, seed=1)
+    image = cv2.imread(str(sheet))
+    assert image is not None and image.shape[0] > 100 and image.shape[1] > 300
+    tiles = sorted((synthetic_run / "gallery" / "tiles").glob("*.png"))
+    assert len(tiles) == 6
+    text = page.read_text()
+    assert all(f'tiles/{t.name}"' in text for t in tiles)
+
+
+def test_pick_is_seeded_and_uniform_without_repeats(synthetic_run):
+    a = [s["key"] for s in pick_samples(synthetic_run, None, 5, seed=2)]
+    b = [s["key"] for s in pick_samples(synthetic_run, None, 5, seed=2)]
+    c = [s["key"] for s in pick_samples(synthetic_run, None, 5, seed=3)]
+    assert a == b and a != c and len(set(a)) == 5
+
+
+def test_target_overlay_tints_exactly_the_target_interior():
+    image = np.full((20, 20, 3), 100, np.uint8)
+    target = np.zeros((20, 20), bool)
+    target[5:15, 5:15] = True
+    out = overlay_target(image, target)
+    inner = out[7:13, 7:13].reshape(-1, 3)
+    expected = (0.45 * 100 + 0.55 * TARGET_COLOUR).astype(np.uint8)
+    assert (inner == expected).all()
+    assert (out[0:3, 0:3] == 100).all()  # away from the target: untouched
+
+
+def test_gallery_of_a_split_shows_only_that_split(synthetic_run):
+    keys = {s["key"] for s in SPDataset(synthetic_run, split="val")}
+    assert {s["key"] for s in pick_samples(synthetic_run, "val", 100, 0)} == keys
