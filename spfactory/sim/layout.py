@@ -141,7 +141,9 @@ def generate_scene(
     categories = sorted(OBJECT_CATEGORIES) if categories is None else sorted(set(categories))
     unknown = set(categories) - set(OBJECT_CATEGORIES)
     if unknown or not categories:
-        raise ValueError(f"object categories must be a non-empty subset of {sorted(OBJECT_CATEGORIES)}, got {categories}")
+        raise ValueError(
+            f"object categories must be a non-empty subset of {sorted(OBJECT_CATEGORIES)}, got {categories}"
+        )
     rng = scene_rng(scene_id, seed)
     room = Room(
         width=float(rng.uniform(4.0, 7.0)),
@@ -158,7 +160,7 @@ def generate_scene(
 
 
 # ---------------------------------------------------------------------------------------------
-# Geometry helpers on 2D boxes (x0, y0, x1, y1).
+# Geometry helpers: (2, 3) bounds [min, max] and 2D boxes (x0, y0, x1, y1).
 
 
 def _yawed_bounds(local: np.ndarray, yaw_deg: float) -> np.ndarray:
@@ -171,12 +173,6 @@ def _yawed_bounds(local: np.ndarray, yaw_deg: float) -> np.ndarray:
 def _overlaps(a: np.ndarray, b: np.ndarray, gap: float) -> bool:
     """Whether 2D boxes a and b (each (x0, y0, x1, y1)) come closer than `gap`."""
     return bool(a[0] < b[2] + gap and b[0] < a[2] + gap and a[1] < b[3] + gap and b[1] < a[3] + gap)
-
-
-def _inside(box: np.ndarray, rect: Rect, margin: float) -> bool:
-    return bool(
-        box[0] >= rect.x0 + margin and box[1] >= rect.y0 + margin and box[2] <= rect.x1 - margin and box[3] <= rect.y1 - margin
-    )
 
 
 def _as_bounds(world: np.ndarray) -> Bounds:
@@ -198,7 +194,9 @@ def _footprint(bounds: Bounds) -> np.ndarray:
 _WALLS = ((0, 0, True), (180, 0, False), (270, 1, True), (90, 1, False))
 
 
-def _wall_pose(room: Room, rel: np.ndarray, rng: np.random.Generator, wall: tuple[int, int, bool]) -> tuple[float, float] | None:
+def _wall_pose(
+    room: Room, rel: np.ndarray, rng: np.random.Generator, wall: tuple[int, int, bool]
+) -> tuple[float, float] | None:
     """A position with the yawed footprint `rel` (relative bounds) backed against `wall`."""
     _, along, at_max = wall
     across = 1 - along
@@ -231,12 +229,12 @@ def _place_receptacles(room: Room, object_categories: list[str], rng: np.random.
     needed = sorted({r for c in object_categories for r in VALID_RECEPTACLES[c]} - {FLOOR})
     order = [str(c) for c in rng.permutation(sorted(RECEPTACLE_CATEGORIES))]
     if needed:
-        first = str(needed[rng.integers(len(needed))])
+        first = needed[rng.integers(len(needed))]
         order = [first] + [c for c in order if c != first]
     for name in order:
         if len(placed) == target:
             break
-        spec = _place_receptacle(str(name), len(placed) + 1, room, placed, rng)
+        spec = _place_receptacle(name, len(placed) + 1, room, placed, rng)
         if spec is not None:
             placed.append(spec)
     return placed
@@ -302,7 +300,7 @@ def _place_objects(
     for _ in range(num_objects * 4):  # a few spare draws for categories that find no room
         if len(placed) == num_objects:
             break
-        name = str(available[rng.integers(len(available))])
+        name = available[rng.integers(len(available))]
         spec = _place_object(name, len(placed) + 1, room, receptacles, placed, rng)
         if spec is not None:
             placed.append(spec)
@@ -321,7 +319,11 @@ def _place_object(
     size, colors = sample_size(category, rng), sample_colors(name, rng)
     local = parts_bounds(build_object(name, size, colors))
     height = float(local[1, 2])
-    slots = [s for s in _slots_for(name, room, receptacles) if s.rect.clearance is None or s.rect.clearance >= height + HEADROOM]
+    slots = [
+        s
+        for s in _slots_for(name, room, receptacles)
+        if s.rect.clearance is None or s.rect.clearance >= height + HEADROOM
+    ]
     if not slots:
         return None
     for _ in range(PLACEMENT_TRIES // 4):
@@ -344,7 +346,9 @@ def _place_object(
             continue
         position = (float(xy[0]), float(xy[1]), r.z)
         mass = float(rng.uniform(*category.mass_kg))
-        return ObjectSpec(oid, name, slot.receptacle_id, slot.surface_index, size, colors, mass, position, yaw, _as_bounds(world))
+        return ObjectSpec(
+            oid, name, slot.receptacle_id, slot.surface_index, size, colors, mass, position, yaw, _as_bounds(world)
+        )
     return None
 
 
@@ -353,4 +357,6 @@ def _spot_is_free(box: np.ndarray, slot: _Slot, receptacles: list[ReceptacleSpec
     if any(_overlaps(box, _footprint(o.bounds), OBJECT_GAP) for o in same_surface):
         return False
     # Things on the floor must also keep clear of the furniture.
-    return slot.receptacle_id != FLOOR_ID or not any(_overlaps(box, _footprint(r.bounds), OBJECT_GAP) for r in receptacles)
+    return slot.receptacle_id != FLOOR_ID or not any(
+        _overlaps(box, _footprint(r.bounds), OBJECT_GAP) for r in receptacles
+    )

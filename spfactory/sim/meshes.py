@@ -47,9 +47,7 @@ class Rect:
         """This rectangle after a rotation about z by a multiple of 90 degrees, then a shift."""
         corners = rotate_xy(np.array([[self.x0, self.y0], [self.x1, self.y1]]), yaw_deg)
         lo, hi = corners.min(axis=0), corners.max(axis=0)
-        return Rect(
-            float(lo[0] + dx), float(lo[1] + dy), float(hi[0] + dx), float(hi[1] + dy), self.z, self.clearance
-        )
+        return Rect(float(lo[0] + dx), float(lo[1] + dy), float(hi[0] + dx), float(hi[1] + dy), self.z, self.clearance)
 
 
 @dataclass
@@ -89,9 +87,9 @@ def _revolved(radii: Sequence[float], heights: Sequence[float], sections: int = 
     return trimesh.creation.revolve(profile, sections=sections)
 
 
-def _cylinder(radius: float, height: float, x: float = 0.0, y: float = 0.0, z0: float = 0.0) -> trimesh.Trimesh:
-    mesh = _revolved([radius, radius], [0.0, height])
-    return mesh.apply_translation((x, y, z0))
+def _cylinder(radius: float, height: float, z0: float = 0.0) -> trimesh.Trimesh:
+    """An upright cylinder on the z axis from z0 to z0 + height."""
+    return _revolved([radius, radius], [z0, z0 + height])
 
 
 def _superellipsoid(extents: Sequence[float], center: Sequence[float], squareness: float) -> trimesh.Trimesh:
@@ -271,7 +269,11 @@ _WHITE: Color = (0.95, 0.95, 0.93)
 
 def cushion(size: Size, colors: Colors) -> list[Part]:
     w, d, h = size
-    return [Part(_superellipsoid((w, d, h), (0, 0, h / 2), 0.7), colors[0])]
+    # A rounded box cut flat at the bottom: it lies still instead of rocking on a curve.
+    cut = 0.15 * h
+    mesh = _superellipsoid((w, d, h + cut), (0, 0, (h - cut) / 2), 0.7)
+    mesh.vertices[:, 2] = np.maximum(mesh.vertices[:, 2], 0.0)
+    return [Part(mesh, colors[0])]
 
 
 def potted_plant(size: Size, colors: Colors) -> list[Part]:
@@ -399,8 +401,22 @@ def sample_size(category: ObjectCategory | ReceptacleCategory, rng: np.random.Ge
 
 
 _WOOD = [(0.55, 0.38, 0.22), (0.40, 0.26, 0.15), (0.72, 0.56, 0.38), (0.86, 0.82, 0.74), (0.26, 0.22, 0.20)]
-_FABRIC = [(0.45, 0.50, 0.58), (0.70, 0.64, 0.55), (0.42, 0.45, 0.30), (0.45, 0.18, 0.16), (0.18, 0.22, 0.36), (0.50, 0.50, 0.50)]
-_BRIGHT = [(0.80, 0.20, 0.15), (0.90, 0.70, 0.15), (0.15, 0.55, 0.55), (0.85, 0.45, 0.15), (0.45, 0.25, 0.60), (0.20, 0.40, 0.75)]
+_FABRIC = [
+    (0.45, 0.50, 0.58),
+    (0.70, 0.64, 0.55),
+    (0.42, 0.45, 0.30),
+    (0.45, 0.18, 0.16),
+    (0.18, 0.22, 0.36),
+    (0.50, 0.50, 0.50),
+]
+_BRIGHT = [
+    (0.80, 0.20, 0.15),
+    (0.90, 0.70, 0.15),
+    (0.15, 0.55, 0.55),
+    (0.85, 0.45, 0.15),
+    (0.45, 0.25, 0.60),
+    (0.20, 0.40, 0.75),
+]
 _BEDDING = [(0.90, 0.90, 0.88), (0.65, 0.75, 0.85), (0.85, 0.80, 0.70), (0.55, 0.60, 0.55)]
 _STONE = [(0.55, 0.55, 0.53), (0.15, 0.15, 0.16), (0.85, 0.82, 0.76), (0.70, 0.68, 0.64)]
 _CABINET = [(0.92, 0.92, 0.90), (0.55, 0.38, 0.22), (0.40, 0.48, 0.55), (0.30, 0.36, 0.30)]

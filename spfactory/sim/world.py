@@ -139,7 +139,7 @@ def _shading_normals(mesh: trimesh.Trimesh, crease_deg: float = 40.0) -> tuple[n
     keep = np.einsum("ij,ij->i", face_normals[fi], face_normals[fj]) > np.cos(np.deg2rad(crease_deg))
     normals = np.zeros((len(faces), 3))
     np.add.at(normals, i[keep], weighted[fj[keep]])
-    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)  # 0 for degenerate faces
     return mesh.vertices[faces], normals
 
 
@@ -148,7 +148,11 @@ def _render_shape(part: Part) -> sapien.render.RenderShapeTriangleMesh:
     triangles = np.arange(len(vertices), dtype=np.uint32).reshape(-1, 3)
     material = sapien.render.RenderMaterial(base_color=[*part.color, 1.0], roughness=0.8, specular=0.2)
     return sapien.render.RenderShapeTriangleMesh(
-        vertices.astype(np.float32), triangles, normals.astype(np.float32), np.zeros((len(vertices), 2), np.float32), material
+        vertices.astype(np.float32),
+        triangles,
+        normals.astype(np.float32),
+        np.zeros((len(vertices), 2), np.float32),
+        material,
     )
 
 
@@ -159,7 +163,9 @@ def _render_body(parts: Sequence[Part]) -> sapien.render.RenderBodyComponent:
     return body
 
 
-def _collision_shapes(parts: Sequence[Part], material: sapien.physx.PhysxMaterial) -> list[sapien.physx.PhysxCollisionShape]:
+def _collision_shapes(
+    parts: Sequence[Part], material: sapien.physx.PhysxMaterial
+) -> list[sapien.physx.PhysxCollisionShape]:
     return [
         sapien.physx.PhysxCollisionShapeConvexMesh(p.mesh.vertices.astype(np.float32), np.ones(3, np.float32), material)
         for p in parts
@@ -199,7 +205,9 @@ class SimWorld:
         self._objects: dict[int, _Body] = {}
         self._build_room()
         for r in spec.receptacles:
-            self._add_body(f"receptacle-{r.id}", build_receptacle(r.category, r.size, r.colors).parts, r.world_from_local(), r.id)
+            self._add_body(
+                f"receptacle-{r.id}", build_receptacle(r.category, r.size, r.colors).parts, r.world_from_local(), r.id
+            )
         for o in spec.objects:
             self._objects[o.id] = self._add_object(o)
         self._label_lut = np.zeros(max(self._labels) + 1, dtype=np.int32)
@@ -209,11 +217,15 @@ class SimWorld:
 
     # -- building -----------------------------------------------------------------------------
 
-    def _add_body(self, name: str, parts: Sequence[Part], pose: np.ndarray, label: int, mass: float | None = None) -> _Body:
+    def _add_body(
+        self, name: str, parts: Sequence[Part], pose: np.ndarray, label: int, mass: float | None = None
+    ) -> _Body:
         """Add a static body, or a dynamic one of the given mass."""
         entity = sapien.Entity()
         entity.set_name(name)
-        physics = sapien.physx.PhysxRigidStaticComponent() if mass is None else sapien.physx.PhysxRigidDynamicComponent()
+        physics = (
+            sapien.physx.PhysxRigidStaticComponent() if mass is None else sapien.physx.PhysxRigidDynamicComponent()
+        )
         for shape in _collision_shapes(parts, self._material):
             shape.set_density(1.0)
             physics.attach(shape)
@@ -233,7 +245,9 @@ class SimWorld:
     def _add_object(self, o: ObjectSpec) -> _Body:
         pose = o.world_from_object()
         pose[2, 3] += DROP_HEIGHT
-        return self._add_body(f"object-{o.id}", build_object(o.category, o.size, o.colors), pose, object_label(o.id), o.mass_kg)
+        return self._add_body(
+            f"object-{o.id}", build_object(o.category, o.size, o.colors), pose, object_label(o.id), o.mass_kg
+        )
 
     def _build_room(self) -> None:
         room = self.spec.room
@@ -279,6 +293,14 @@ class SimWorld:
         """Current 4x4 world-from-object pose."""
         return self._objects[object_id].entity.pose.to_transformation_matrix().astype(np.float64)
 
+    def set_object_pose(self, object_id: int, pose: np.ndarray) -> None:
+        """Put an object at a 4x4 world-from-object pose, at rest; physics goes on from there."""
+        body = self._objects[object_id]
+        body.entity.set_pose(sapien.Pose(np.asarray(pose, dtype=np.float32)))
+        body.physics.set_linear_velocity(np.zeros(3))
+        body.physics.set_angular_velocity(np.zeros(3))
+        body.physics.wake_up()
+
     def object_states(self) -> dict[int, ObjectState]:
         return {o.id: self._object_state(o) for o in self.spec.objects}
 
@@ -308,7 +330,9 @@ class SimWorld:
     def intrinsics(self) -> np.ndarray:
         return intrinsics_matrix(self.width, self.height, self.fovy_deg)
 
-    def render(self, camera_pose_world_from_cam_opencv: np.ndarray, hidden_object_ids: Iterable[int] = ()) -> dict[str, np.ndarray]:
+    def render(
+        self, camera_pose_world_from_cam_opencv: np.ndarray, hidden_object_ids: Iterable[int] = ()
+    ) -> dict[str, np.ndarray]:
         """Render one view; hidden objects are left out entirely and restored afterwards.
 
         Returns rgb (H, W, 3) uint8, depth_m (H, W) float32 (distance along the optical axis,

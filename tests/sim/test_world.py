@@ -1,0 +1,391 @@
+"""The simulator: layouts, physics settling, renders (labels, depth, normals), camera poses."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from spfactory.sim.catalog import FLOOR, OBJECT_CATEGORIES, RECEPTACLE_CATEGORIES, VALID_RECEPTACLES
+from spfactory.sim.layout import FLOOR_ID, WALKING_CLEARANCE, SceneSpec, generate_scene
+from spfactory.sim.meshes import build_object
+from spfactory.sim.viewpoints import camera_inside_free_space, look_at, polar_viewpoints
+from spfactory.sim.world import (
+    LABEL_FLOOR,
+    LABEL_WALL,
+    SimWorld,
+    intrinsics_matrix,
+    object_label,
+    opencv_from_sapien_pose,
+    sapien_from_opencv_pose,
+)
+
+SCENE_ID, SEED = "test-room", 3
+WIDTH, HEIGHT, FOVY = 192, 144, 70.0
+LAYOUT_SEEDS = range(25)
+
+
+@pytest.fixture(scope="module")
+def spec() -> SceneSpec:
+    return generate_scene(SCENE_ID, SEED)
+
+
+@pytest.fixture(scope="module")
+def world(spec):
+    with SimWorld(spec, WIDTH, HEIGHT, FOVY) as w:
+        w.settle()
+        yield w
+
+
+@pytest.fixture(scope="module")
+def best_views(world, spec) -> dict[int, tuple[np.ndarray, dict]]:
+    """Per object: the free polar viewpoint at r = 1 m where it covers the most pixels."""
+    views = {}
+    for o in spec.objects:
+        centroid = world.object_pose(o.id)[:3, 3] + [0, 0, o.size[2] / 2]
+        best = (-1, None, None)
+        for _, _, pose in polar_viewpoints(centroid, radii=(1.0,)):
+            if camera_inside_free_space(pose[:3, 3], spec):
+                frame = world.render(pose)
+                pixels = int((frame["label"] == object_label(o.id)).sum())
+                best = max(best, (pixels, pose, frame), key=lambda b: b[0])
+        views[o.id] = best[1:]
+    return views
+
+
+def backproject(frame: dict, K: np.ndarray, world_from_cam: np.ndarray) -> np.ndarray:
+    """World xyz (H, W, 3) of every pixel from depth, K and the OpenCV camera pose."""
+    h, w = frame["depth_m"].shape
+    v, u = np.mgrid[0:h, 0:w]
+    d = frame["depth_m"]
+    cam = np.stack([(u - K[0, 2]) / K[0, 0] * d, (v - K[1, 2]) / K[1, 1] * d, d], axis=-1)
+    return cam @ world_from_cam[:3, :3].T + world_from_cam[:3, 3]
+
+
+def dilate(mask: np.ndarray, pixels: int) -> np.ndarray:
+    padded = np.pad(mask, pixels)
+    h, w = mask.shape
+    out = np.zeros_like(mask)
+    for dy in range(2 * pixels + 1):
+        for dx in range(2 * pixels + 1):
+            out |= padded[dy : dy + h, dx : dx + w]
+    return out
+
+
+def top_down_pose(x: float, y: float, z: float) -> np.ndarray:
+    """Camera at (x, y, z) looking straight down; image right = world +x, image down = world -y."""
+    pose = np.eye(4)
+    pose[:3, :3] = np.column_stack([[1, 0, 0], [0, -1, 0], [0, 0, -1]])
+    pose[:3, 3] = [x, y, z]
+    return pose
+
+
+# -- layout ------------------------------------------------------------------------------------
+
+
+def test_generate_scene_is_deterministic():
+    a = generate_scene("room-a", 5)
+    assert a == generate_scene("room-a", 5)
+    assert a != generate_scene("room-a", 6)
+    assert a != generate_scene("room-b", 5)
+
+
+@pytest.mark.parametrize("seed", LAYOUT_SEEDS)
+def test_layout_is_valid(seed):
+    spec = generate_scene("layout", seed)
+    room = spec.room
+    assert 4.0 <= room.width <= 7.0 and 3.5 <= room.depth <= 6.0 and room.wall_height == 2.5
+    assert 4 <= len(spec.receptacles) <= 7
+    assert [r.id for r in spec.receptacles] == list(range(1, len(spec.receptacles) + 1))
+    assert len(spec.objects) == 6
+    footprints = []
+    for r in spec.receptacles:
+        assert r.category in RECEPTACLE_CATEGORIES and r.yaw_deg in (0, 90, 180, 270)
+        (x0, y0, _), (x1, y1, _) = r.bounds
+        assert 0 < x0 < x1 < room.width and 0 < y0 < y1 < room.depth, "inside the walls"
+        footprints.append((x0, y0, x1, y1))
+    for i, a in enumerate(footprints):
+        for b in footprints[i + 1 :]:
+            gap = max(b[0] - a[2], a[0] - b[2], b[1] - a[3], a[1] - b[3])
+            assert gap >= WALKING_CLEARANCE - 1e-9, "receptacles keep a walking clearance"
+    for o in spec.objects:
+        surface = spec.surface_of(o)
+        if o.receptacle_id == FLOOR_ID:
+            assert VALID_RECEPTACLES[o.category] == (FLOOR,)
+        else:
+            assert spec.receptacle(o.receptacle_id).category in VALID_RECEPTACLES[o.category]
+        (x0, y0, z0), (x1, y1, z1) = o.bounds
+        assert surface.contains(x0, y0) and surface.contains(x1, y1), "the whole object is on its surface"
+        assert o.position[2] == surface.z == z0
+        if surface.clearance is not None:
+            assert z1 - z0 <= surface.clearance, "fits under the next shelf board"
+    for i, a in enumerate(spec.objects):
+        for b in spec.objects[i + 1 :]:
+            if (a.receptacle_id, a.surface_index) == (b.receptacle_id, b.surface_index):
+                ax0, ay0 = a.bounds[0][:2]
+                ax1, ay1 = a.bounds[1][:2]
+                bx0, by0 = b.bounds[0][:2]
+                bx1, by1 = b.bounds[1][:2]
+                assert ax1 <= bx0 or bx1 <= ax0 or ay1 <= by0 or by1 <= ay0, "objects do not overlap"
+
+
+def test_layouts_cover_every_category():
+    specs = [generate_scene("layout", seed) for seed in LAYOUT_SEEDS]
+    assert {o.category for s in specs for o in s.objects} == set(OBJECT_CATEGORIES)
+    assert {r.category for s in specs for r in s.receptacles} == set(RECEPTACLE_CATEGORIES)
+    with_trash = sum(any(o.category == "trash can" for o in s.objects) for s in specs)
+    assert 0 < with_trash < len(specs), "trash cans appear on the floor sometimes"
+
+
+def test_categories_restrict_objects():
+    spec = generate_scene("layout", 1, num_objects=4, categories=("toaster",))
+    assert [o.category for o in spec.objects] == ["toaster"] * 4
+    with pytest.raises(ValueError):
+        generate_scene("layout", 1, categories=("piano",))
+
+
+# -- physics -----------------------------------------------------------------------------------
+
+
+def assert_rests_on_surface(spec: SceneSpec, obj, state) -> None:
+    surface = spec.surface_of(obj)
+    vertices = np.concatenate([p.mesh.vertices for p in build_object(obj.category, obj.size, obj.colors)])
+    world_vertices = vertices @ state.pose[:3, :3].T + state.pose[:3, 3]
+    assert abs(world_vertices[:, 2].min() - surface.z) < 0.01, f"{obj.category} bottom on its surface"
+    assert surface.contains(state.pose[0, 3], state.pose[1, 3]), f"{obj.category} above its surface"
+
+
+def test_settled_objects_rest_on_their_surfaces(world, spec):
+    states = world.object_states()
+    assert all(s.resting for s in states.values()), {i: s.reason for i, s in states.items()}
+    for o in spec.objects:
+        assert_rests_on_surface(spec, o, states[o.id])
+        assert np.linalg.norm(states[o.id].pose[:3, 3] - o.position) < 0.02, "stayed where it was put"
+
+
+def test_settling_is_deterministic(spec):
+    poses = []
+    for _ in range(2):
+        with SimWorld(spec, 32, 32) as w:
+            states = w.settle()
+        poses.append(np.array([states[o.id].pose for o in spec.objects]))
+    np.testing.assert_array_equal(poses[0], poses[1])
+
+
+def test_objects_rest_in_other_rooms():
+    for seed in range(4):
+        spec = generate_scene("physics", seed)
+        with SimWorld(spec, 32, 32) as w:
+            states = w.settle()
+        resting = [o for o in spec.objects if states[o.id].resting]
+        assert len(resting) >= len(spec.objects) - 1, {i: s.reason for i, s in states.items()}
+        for o in resting:
+            assert_rests_on_surface(spec, o, states[o.id])
+
+
+def test_displaced_object_is_not_resting(spec):
+    obj = spec.objects[0]
+    surface = spec.surface_of(obj)
+    pose = obj.world_from_object()
+    # Half a metre above a point beside its surface: it falls off.
+    pose[0, 3] = surface.x1 + 0.3 if surface.x1 + 0.3 < spec.room.width - 0.3 else surface.x0 - 0.3
+    pose[2, 3] += 0.5
+    with SimWorld(spec, 32, 32) as w:
+        w.set_object_pose(obj.id, pose)
+        state = w.settle()[obj.id]
+    assert not state.resting and state.reason
+
+
+# -- rendering ---------------------------------------------------------------------------------
+
+
+def test_every_object_is_seen_from_one_metre(best_views, spec):
+    for o in spec.objects:
+        _, frame = best_views[o.id]
+        assert (frame["label"] == object_label(o.id)).sum() >= 100, o.category
+
+
+def test_hidden_object_disappears_and_nothing_else_changes(world, best_views, spec):
+    for o in spec.objects:
+        pose, seen = best_views[o.id]
+        unseen = world.render(pose, hidden_object_ids=[o.id])
+        mask = seen["label"] == object_label(o.id)
+        assert not (unseen["label"] == object_label(o.id)).any()
+        outside = ~dilate(mask, 2)
+        diff = np.abs(seen["rgb"].astype(int) - unseen["rgb"].astype(int)).max(axis=-1)
+        assert diff[outside].max() <= 2, o.category
+        assert (seen["label"][outside] == unseen["label"][outside]).all()
+        assert (diff[mask] > 2).any(), "the object's pixels do change"
+        again = world.render(pose)
+        assert (again["rgb"] == seen["rgb"]).all() and (again["label"] == seen["label"]).all(), "restored"
+
+
+def test_frame_types(world, best_views, spec):
+    _, frame = best_views[spec.objects[0].id]
+    assert frame["rgb"].shape == (HEIGHT, WIDTH, 3) and frame["rgb"].dtype == np.uint8
+    assert frame["depth_m"].shape == (HEIGHT, WIDTH) and frame["depth_m"].dtype == np.float32
+    assert frame["label"].dtype == np.int32 and frame["normals_world"].dtype == np.float32
+    assert frame["rgb"].mean() > 60, "lit, not too dark"
+
+
+def test_top_down_views_known_answers(world, spec):
+    """From straight above: floor depth = camera height, and a receptacle's top shows at the
+    pixel where K and the pose project its centre: left of and below the image centre for a
+    camera 0.3 m to its +x and +y (image right = world +x, image down = world -y)."""
+    height = spec.room.wall_height - 0.15
+    K = world.intrinsics()
+    for r in spec.receptacles:
+        top = max(r.surfaces, key=lambda s: s.z)
+        centre = np.array([(top.x0 + top.x1) / 2, (top.y0 + top.y1) / 2, top.z])
+        pose = top_down_pose(centre[0] + 0.3, centre[1] + 0.3, height)
+        frame = world.render(pose)
+        floor = frame["label"] == LABEL_FLOOR
+        np.testing.assert_allclose(frame["depth_m"][floor], height, atol=1e-3)
+        u, v, _ = K @ np.linalg.inv(pose)[:3] @ [*centre, 1.0] / (height - top.z)
+        assert u < K[0, 2] and v > K[1, 2]
+        allowed = {r.id} | {object_label(o.id) for o in spec.objects if o.receptacle_id == r.id}
+        assert frame["label"][round(v), round(u)] in allowed, r.category
+        np.testing.assert_allclose(frame["depth_m"][round(v), round(u)], height - top.z, atol=0.02)
+
+
+def test_depth_backprojects_onto_the_floor(world, spec):
+    room = spec.room
+    corners = [[x, y, 1.6] for x in (0.3, room.width - 0.3) for y in (0.3, room.depth - 0.3)]
+    eye = next(c for c in corners if camera_inside_free_space(c, spec))
+    pose = look_at(eye, [room.width / 2, room.depth / 2, 0.3])
+    frame = world.render(pose)
+    points = backproject(frame, world.intrinsics(), pose)
+    floor = frame["label"] == LABEL_FLOOR
+    assert floor.sum() > 1000
+    assert np.abs(points[floor][:, 2]).max() < 0.01
+    assert (frame["normals_world"][floor][:, 2] > 0.9).all()
+    walls = frame["label"] == LABEL_WALL
+    assert walls.any() and (np.abs(frame["normals_world"][walls][:, 2]) < 0.1).all()
+    norms = np.linalg.norm(frame["normals_world"][frame["depth_m"] > 0], axis=-1)
+    np.testing.assert_allclose(norms, 1.0, atol=1e-4)
+
+
+def surface_height_errors(points: np.ndarray, surfaces, margin: float = 0.05) -> np.ndarray:
+    """For the points over one of the surface rectangles (shrunk by `margin`; a handle may
+    stick out under an edge): the distance to the nearest such surface's height."""
+    errors = np.full(len(points), np.inf)
+    for s in surfaces:
+        x, y, z = points.T
+        over = (x > s.x0 + margin) & (x < s.x1 - margin) & (y > s.y0 + margin) & (y < s.y1 - margin)
+        errors[over] = np.minimum(errors[over], np.abs(z[over] - s.z))
+    return errors[np.isfinite(errors)]
+
+
+def test_depth_backprojects_onto_receptacle_surfaces(world, spec):
+    """Upward pixels of a receptacle lie on one of its surfaces (a shelf shows lower boards)."""
+    checked = 0
+    for r in spec.receptacles:
+        top = max(r.surfaces, key=lambda s: s.z)
+        centre = [(top.x0 + top.x1) / 2, (top.y0 + top.y1) / 2, top.z]
+        height = min(top.z + 0.8, spec.room.wall_height - 0.2)
+        for _, _, pose in polar_viewpoints(centre, radii=(1.5,), theta_step_deg=45, camera_height=height):
+            if not camera_inside_free_space(pose[:3, 3], spec):
+                continue
+            frame = world.render(pose)
+            points = backproject(frame, world.intrinsics(), pose)
+            upward = (frame["label"] == r.id) & (frame["normals_world"][..., 2] > 0.9)
+            errors = surface_height_errors(points[upward], r.surfaces)
+            if len(errors) >= 50:
+                assert errors.max() < 0.02, r.category
+                checked += 1
+                break
+    assert checked >= len(spec.receptacles) - 1
+
+
+def test_intrinsics_match_sapien(world):
+    K = world.intrinsics()
+    np.testing.assert_allclose(K, intrinsics_matrix(WIDTH, HEIGHT, FOVY))
+    sapien_K = world._camera.get_intrinsic_matrix()
+    np.testing.assert_allclose(K[:2, :2], sapien_K[:2, :2], rtol=1e-5)
+    # SAPIEN counts pixel centres at +0.5; OpenCV at integers.
+    np.testing.assert_allclose(K[:2, 2], sapien_K[:2, 2] - 0.5, atol=1e-5)
+
+
+def test_unknown_hidden_object_is_an_error(world):
+    with pytest.raises(KeyError):
+        world.render(np.eye(4), hidden_object_ids=[999])
+
+
+def test_missing_render_device_raises_a_helpful_error():
+    code = (
+        "from spfactory.sim.layout import generate_scene\n"
+        "from spfactory.sim.world import SimWorld, RenderDeviceError\n"
+        "try:\n    SimWorld(generate_scene('x', 0))\n"
+        "except RenderDeviceError as e:\n    print('ERROR', e)\n"
+    )
+    env = {**os.environ, "VK_ICD_FILENAMES": "/nonexistent.json", "VK_DRIVER_FILES": "/nonexistent.json"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60)
+    assert out.stdout.startswith("ERROR") and "make setup" in out.stdout, out.stdout + out.stderr
+
+
+# -- poses and viewpoints ----------------------------------------------------------------------
+
+
+def test_pose_conversion_round_trip():
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        pose = np.eye(4)
+        pose[:3, :3] = q * np.sign(np.linalg.det(q))
+        pose[:3, 3] = rng.normal(size=3)
+        np.testing.assert_allclose(opencv_from_sapien_pose(sapien_from_opencv_pose(pose)), pose, atol=1e-12)
+
+
+def test_pose_conversion_known_answer():
+    # An OpenCV camera looking along world +x, image right = world -y, image down = world -z
+    # is a SAPIEN camera entity with the identity rotation (x forward, y left, z up).
+    cv = look_at([1.0, 2.0, 3.0], [2.0, 2.0, 3.0])
+    np.testing.assert_allclose(cv[:3, :3], np.column_stack([[0, -1, 0], [0, 0, -1], [1, 0, 0]]), atol=1e-12)
+    expected = np.eye(4)
+    expected[:3, 3] = [1, 2, 3]
+    np.testing.assert_allclose(sapien_from_opencv_pose(cv), expected, atol=1e-12)
+
+
+def test_sapien_agrees_with_the_camera_pose(world, spec):
+    pose = look_at([1.0, 1.0, 1.4], [spec.room.width / 2, spec.room.depth / 2, 0.5])
+    world.render(pose)
+    extrinsic = world._camera.get_extrinsic_matrix()  # SAPIEN's OpenCV world-to-camera
+    np.testing.assert_allclose(extrinsic, np.linalg.inv(pose)[:3], atol=1e-5)
+
+
+def test_polar_viewpoints():
+    target = np.array([2.0, 1.5, 0.8])
+    views = list(polar_viewpoints(target))
+    assert len(views) == 4 * 36
+    assert sorted({r for r, _, _ in views}) == [0.5, 1.0, 1.5, 2.0]
+    assert sorted({t for _, t, _ in views}) == [float(t) for t in range(0, 360, 10)]
+    for r, theta, pose in views:
+        eye = pose[:3, 3]
+        np.testing.assert_allclose(np.linalg.norm(eye[:2] - target[:2]), r, atol=1e-9)
+        np.testing.assert_allclose(eye[2], target[2] + 0.5)
+        np.testing.assert_allclose(np.degrees(np.arctan2(*(eye - target)[1::-1])) % 360, theta, atol=1e-6)
+        to_target = (target - eye) / np.linalg.norm(target - eye)
+        assert pose[:3, 2] @ to_target > 1 - 1e-9, "optical axis through the target"
+        np.testing.assert_allclose(pose[:3, :3].T @ pose[:3, :3], np.eye(3), atol=1e-9)
+        assert np.linalg.det(pose[:3, :3]) > 0
+        assert abs(pose[2, 0]) < 1e-9 and pose[2, 1] < 0, "no roll; image down points down"
+    fixed = list(polar_viewpoints(target, radii=(1.0,), theta_step_deg=90, camera_height=1.2))
+    assert len(fixed) == 4 and all(p[2, 3] == 1.2 for _, _, p in fixed)
+
+
+def test_camera_inside_free_space(spec):
+    room = spec.room
+    assert not camera_inside_free_space([-0.5, 1.0, 1.0], spec)
+    assert not camera_inside_free_space([0.05, room.depth / 2, 1.0], spec), "within the margin of a wall"
+    assert not camera_inside_free_space([room.width / 2, room.depth / 2, room.wall_height], spec)
+    for item in (*spec.receptacles, *spec.objects):
+        centre = np.mean(item.bounds, axis=0)
+        assert not camera_inside_free_space(centre, spec), "inside furniture"
+    o = spec.objects[0]
+    views = [
+        p for _, _, p in polar_viewpoints(o.position, radii=(1.0, 1.5)) if camera_inside_free_space(p[:3, 3], spec)
+    ]
+    assert views, "some viewpoints are free"
