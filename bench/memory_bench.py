@@ -25,7 +25,9 @@ print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
 
 
 def _peak_mb(recipe: dict, mode: str) -> float:
-    done = subprocess.run([sys.executable, "-c", CHILD, json.dumps(recipe), mode], capture_output=True, text=True, check=True)
+    done = subprocess.run(
+        [sys.executable, "-c", CHILD, json.dumps(recipe), mode], capture_output=True, text=True, check=True
+    )
     return float(done.stdout.strip().splitlines()[-1])
 
 

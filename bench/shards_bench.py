@@ -38,50 +38,58 @@ def make_samples(count: int, size: int):
     return samples
 
 
-def _timed(fn) -> float:
+def _timed(fn, *args) -> float:
     start = time.perf_counter()
-    fn()
+    fn(*args)
     return time.perf_counter() - start
+
+
+def write_ours(samples, folder: Path) -> None:
+    writer = ShardWriter(folder, "shards", "train-000000", "train", 500, 10**10)
+    for s in samples:
+        writer.write(s)
+    writer.close()
+
+
+def write_raw(samples, folder: Path) -> None:
+    folder.mkdir()
+    with wds.ShardWriter(str(folder / "train-%06d.tar"), maxcount=500, verbose=0, encoder=False) as sink:
+        for s in samples:
+            sink.write({"__key__": s.key, "json": encode_file("json", s.meta), **s.files})
+
+
+def read_ours(shards: list[str], count: int) -> None:
+    assert sum(1 for _ in SPDataset(shards)) == count
+
+
+def read_raw(shards: list[str], count: int) -> None:
+    assert sum(1 for _ in wds.WebDataset(shards, shardshuffle=False).decode("rgb8")) == count
 
 
 def run(count: int = 2000, size: int = 256, repeats: int = 3) -> dict:
     samples = make_samples(count, size)
-    best = {"ours_write": 1e9, "raw_write": 1e9, "ours_read": 1e9, "raw_read": 1e9}
+    times = {"ours_write": [], "raw_write": [], "ours_read": [], "raw_read": []}
     with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
         for repeat in range(repeats):
-            ours_dir, raw_dir = tmp / f"ours{repeat}", tmp / f"raw{repeat}"
-            raw_dir.mkdir()
-
-            def write_ours():
-                writer = ShardWriter(ours_dir, "shards", "train-000000", "train", 500, 10**10)
-                for s in samples:
-                    writer.write(s)
-                writer.close()
-
-            def write_raw():
-                with wds.ShardWriter(str(raw_dir / "train-%06d.tar"), maxcount=500, verbose=0, encoder=False) as sink:
-                    for s in samples:
-                        sink.write({"__key__": s.key, "json": encode_file("json", s.meta), **s.files})
-
-            best["ours_write"] = min(best["ours_write"], _timed(write_ours))
-            best["raw_write"] = min(best["raw_write"], _timed(write_raw))
-            ours_shards = sorted(str(p) for p in (ours_dir / "shards").glob("*.tar"))
-            raw_shards = sorted(str(p) for p in raw_dir.glob("*.tar"))
-
-            def read_ours():
-                assert sum(1 for _ in SPDataset(ours_shards)) == count
-
-            def read_raw():
-                assert sum(1 for _ in wds.WebDataset(raw_shards, shardshuffle=False).decode("rgb8")) == count
-
-            best["ours_read"] = min(best["ours_read"], _timed(read_ours))
-            best["raw_read"] = min(best["raw_read"], _timed(read_raw))
-    rate = {k: count / v for k, v in best.items()}
+            ours, raw = Path(tmp) / f"ours{repeat}", Path(tmp) / f"raw{repeat}"
+            # alternate who goes first, so neither always gets the warmer cache
+            for side in ("ours", "raw") if repeat % 2 == 0 else ("raw", "ours"):
+                if side == "ours":
+                    times["ours_write"].append(_timed(write_ours, samples, ours))
+                else:
+                    times["raw_write"].append(_timed(write_raw, samples, raw))
+            ours_shards = sorted(str(p) for p in (ours / "shards").glob("*.tar"))
+            raw_shards = sorted(str(p) for p in raw.glob("*.tar"))
+            times["ours_read"].append(_timed(read_ours, ours_shards, count))
+            times["raw_read"].append(_timed(read_raw, raw_shards, count))
+    rate = {k: count / min(v) for k, v in times.items()}
     return {
         "samples": count,
         "image_size": size,
         "samples_per_s": {k: round(v, 1) for k, v in rate.items()},
         "write_ratio": round(rate["ours_write"] / rate["raw_write"], 3),
         "read_ratio": round(rate["ours_read"] / rate["raw_read"], 3),
+        "write_plus_read_ratio": round(
+            (min(times["raw_write"]) + min(times["raw_read"])) / (min(times["ours_write"]) + min(times["ours_read"])), 3
+        ),
     }

@@ -28,7 +28,17 @@ def bench_recipe(output: Path, scenes: int) -> dict:
     return {
         "name": "bench-sim",
         "output": str(output),
-        "categories": ["cushion", "potted plant", "book", "vase", "alarm clock", "laptop", "table lamp", "toaster", "trash can"],
+        "categories": [
+            "cushion",
+            "potted plant",
+            "book",
+            "vase",
+            "alarm clock",
+            "laptop",
+            "table lamp",
+            "toaster",
+            "trash can",
+        ],
         "executor": {"kind": "local", "workers": 1},
         "source": {"kind": "sim_rooms", "scenes": scenes, "val_scenes": 0, "objects_per_scene": 4},
         "stages": [{"stage": "render_polar", "width": 320, "height": 240}],

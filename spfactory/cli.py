@@ -47,7 +47,9 @@ def _run(recipe_path: Path, overrides: list[str] | None, overwrite: bool, simula
         is_sim = lookup("source", recipe.source.kind).simulator
         if simulator != is_sim:
             other = "render-sim" if is_sim else "build"
-            _fail(f"{recipe_path} is a {'simulator' if is_sim else 'non-simulator'} recipe: run `spfactory {other} {recipe_path}`")
+            _fail(
+                f"{recipe_path} is a {'simulator' if is_sim else 'non-simulator'} recipe: run `spfactory {other} {recipe_path}`"
+            )
         if simulator:
             from spfactory.sim.device import check_render_device
 

@@ -57,7 +57,9 @@ def sample_tile(sample: dict) -> np.ndarray:
     panels = [cv2.resize(p, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) for p in panels]
     strip = np.concatenate(panels, 1)
     caption = np.full((22, strip.shape[1], 3), 30, np.uint8)
-    cv2.putText(caption, f"{sample['category']}  {sample['key']}", (4, 15), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (235, 235, 235), 1)
+    cv2.putText(
+        caption, f"{sample['category']}  {sample['key']}", (4, 15), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (235, 235, 235), 1
+    )
     return np.concatenate([caption, strip], 0)
 
 

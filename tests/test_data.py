@@ -81,7 +81,9 @@ def test_plain_webdataset_reads_the_shards(synthetic_run):
 
 
 def test_hugging_face_datasets_reads_the_shards(synthetic_run):
-    table = datasets.load_dataset("webdataset", data_files={"train": shard_paths(synthetic_run, "train")}, split="train")
+    table = datasets.load_dataset(
+        "webdataset", data_files={"train": shard_paths(synthetic_run, "train")}, split="train"
+    )
     assert len(table) == json.loads((synthetic_run / "manifest.json").read_text())["splits"]["train"]
     row = table[0]
     assert np.asarray(row["jpg"]).shape == (64, 64, 3)

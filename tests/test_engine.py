@@ -24,10 +24,7 @@ def manifest(output: Path) -> dict:
 
 def sample_digest(output: Path) -> dict[str, tuple]:
     """key -> (category, target mask bytes) for every sample of a run."""
-    return {
-        s["key"]: (s["category"], np.packbits(s["target"]).tobytes())
-        for s in SPDataset(output, split=None)
-    }
+    return {s["key"]: (s["category"], np.packbits(s["target"]).tobytes()) for s in SPDataset(output, split=None)}
 
 
 def test_a_run_writes_shards_manifest_stats_and_rejects(synthetic_run):
@@ -146,7 +143,11 @@ def test_kill_9_mid_run_then_rerun_gives_exactly_the_uninterrupted_samples(tmp_p
     assert manifest(tmp_path / "killed")["shards"] == manifest(tmp_path / "whole")["shards"]
     assert sorted(p.name for p in shards.iterdir()) == sorted(p.name for p in (tmp_path / "whole" / "shards").iterdir())
     killed, whole = sample_digest(tmp_path / "killed"), sample_digest(tmp_path / "whole")
-    assert killed == whole and len(killed) == manifest(tmp_path / "whole")["splits"]["train"] + manifest(tmp_path / "whole")["splits"]["val"]
+    assert (
+        killed == whole
+        and len(killed)
+        == manifest(tmp_path / "whole")["splits"]["train"] + manifest(tmp_path / "whole")["splits"]["val"]
+    )
     rejects = (tmp_path / "killed" / "rejects.jsonl").read_text()
     assert rejects == (tmp_path / "whole" / "rejects.jsonl").read_text()
 

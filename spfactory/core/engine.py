@@ -199,7 +199,9 @@ def task_marker(output: Path, task_id: str) -> Path:
     return output / STATE_DIR / "tasks" / f"{task_id}.json"
 
 
-def run_task(pipeline: Pipeline, task: Task, output: Path, on_items: Callable[[int], None] = lambda n: None) -> TaskResult:
+def run_task(
+    pipeline: Pipeline, task: Task, output: Path, on_items: Callable[[int], None] = lambda n: None
+) -> TaskResult:
     """Run one task from scratch and write its shards and marker. Safe to repeat."""
     start = time.perf_counter()
     output = Path(output)

@@ -53,7 +53,7 @@ def _component_union(kind: str, key: str):
             return registry.tag(value.get(key), value.get("backend")) if value.get(key) else None
         return registry.tag(getattr(value, key), getattr(value, "backend", None))
 
-    return Annotated[Union[tuple(members)], Discriminator(discriminate)]
+    return Annotated[Union[tuple(members)], Discriminator(discriminate)]  # noqa: UP007 (built at run time)
 
 
 @functools.cache

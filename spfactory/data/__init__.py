@@ -10,7 +10,7 @@ Each sample is a dict: `image` (the scene without the object), `image_with_objec
 Shards are split explicitly: first across ranks (distributed training), then across DataLoader
 workers, after a seeded shuffle of the shard list that changes with `set_epoch`."""
 
-from spfactory.data.decode import decode_sample
 from spfactory.data.dataset import SPDataset, collate, shard_paths
+from spfactory.data.decode import decode_sample
 
 __all__ = ["SPDataset", "collate", "decode_sample", "shard_paths"]

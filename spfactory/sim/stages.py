@@ -148,10 +148,14 @@ class RenderPolar(Stage):
             mask = instances == rec.id
             if mask.any():
                 top = max(s.z for s in rec.surfaces)
-                receptacles.append({"id": rec.id, "category": rec.category, "mask": encode_rle(mask), "surface_height": top})
+                receptacles.append(
+                    {"id": rec.id, "category": rec.category, "mask": encode_rle(mask), "surface_height": top}
+                )
         floor = instances == floor_instance
         if floor.any():
-            receptacles.append({"id": floor_instance, "category": FLOOR, "mask": encode_rle(floor), "surface_height": 0.0})
+            receptacles.append(
+                {"id": floor_instance, "category": FLOOR, "mask": encode_rle(floor), "surface_height": 0.0}
+            )
         upward = unseen["normals_world"][..., 2] > UP_COSINE
         view_key = f"{key}-r{round(r * 100):03d}-t{round(theta):03d}"
         meta = {

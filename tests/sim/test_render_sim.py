@@ -31,9 +31,7 @@ def sim_recipe(output: Path) -> dict:
         "categories": ["cushion", "vase", "laptop", "toaster", "trash can", "table lamp"],
         "shards": {"max_samples": 40},
         "source": {"kind": "sim_rooms", "scenes": 2, "val_scenes": 1, "objects_per_scene": 4},
-        "stages": [
-            {"stage": "render_polar", "width": 160, "height": 120, "radii": [0.5, 1.0], "theta_step_deg": 30}
-        ],
+        "stages": [{"stage": "render_polar", "width": 160, "height": 120, "radii": [0.5, 1.0], "theta_step_deg": 30}],
     }
 
 
@@ -58,7 +56,10 @@ def backproject(depth: np.ndarray, K: np.ndarray, world_from_camera: np.ndarray,
 def test_the_run_has_samples_of_both_splits_and_no_shared_scene(sim_run, sim_samples):
     stats = json.loads((sim_run / "stats.json").read_text())
     assert stats["samples"] == len(sim_samples) > 30
-    scenes = {split: {s["meta"]["source"]["uri"] for s in sim_samples if s["meta"]["split"] == split} for split in ("train", "val")}
+    scenes = {
+        split: {s["meta"]["source"]["uri"] for s in sim_samples if s["meta"]["split"] == split}
+        for split in ("train", "val")
+    }
     assert scenes["train"] and scenes["val"] and not scenes["train"] & scenes["val"]
 
 
@@ -117,9 +118,11 @@ def test_with_and_without_images_are_equal_away_from_the_object(sim_samples):
 
 def test_depth_is_consistent_with_the_camera_pose(sim_samples):
     for sample in sim_samples:
-        floor_id = next(r["id"] for r in sample["receptacles"] if r["category"] == FLOOR) if any(
-            r["category"] == FLOOR for r in sample["receptacles"]
-        ) else None
+        floor_id = (
+            next(r["id"] for r in sample["receptacles"] if r["category"] == FLOOR)
+            if any(r["category"] == FLOOR for r in sample["receptacles"])
+            else None
+        )
         if floor_id is None:
             continue
         v, u = np.nonzero(sample["receptacle_ids"] == floor_id)
@@ -140,7 +143,13 @@ def test_without_a_render_device_render_sim_says_how_to_get_one(tmp_path):
     recipe = tmp_path / "sim.yaml"
     recipe.write_text(json.dumps(sim_recipe(tmp_path / "out")))
     env = {**os.environ, "VK_ICD_FILENAMES": str(tmp_path / "no-such-driver.json")}
-    done = subprocess.run([sys.executable, "-m", "spfactory", "render-sim", str(recipe)], capture_output=True, text=True, env=env, cwd=ROOT)
+    done = subprocess.run(
+        [sys.executable, "-m", "spfactory", "render-sim", str(recipe)],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
     assert done.returncode == 2
     assert "Traceback" not in done.stderr
     assert "no Vulkan render device" in done.stderr and "make setup" in done.stderr
@@ -152,5 +161,7 @@ def test_render_sim_refuses_a_non_simulator_recipe(tmp_path):
 
     recipe = tmp_path / "synthetic.yaml"
     recipe.write_text(json.dumps(SYNTHETIC_RECIPE))
-    done = subprocess.run([sys.executable, "-m", "spfactory", "render-sim", str(recipe)], capture_output=True, text=True, cwd=ROOT)
+    done = subprocess.run(
+        [sys.executable, "-m", "spfactory", "render-sim", str(recipe)], capture_output=True, text=True, cwd=ROOT
+    )
     assert done.returncode == 2 and "spfactory build" in done.stderr
