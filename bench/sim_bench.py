@@ -46,7 +46,8 @@ def bench_recipe(output: Path, scenes: int) -> dict:
 
 
 def bare_sapien_loop(recipe) -> int:
-    """The same renders as render_polar, straight through SAPIEN; returns the views kept."""
+    """The same renders as render_polar, straight through SAPIEN, reading back only what is
+    needed (the segmentation for the coverage check); returns the views kept."""
     params = recipe.stages[0]
     kept = 0
     for index in range(recipe.source.scenes):
@@ -65,15 +66,16 @@ def bare_sapien_loop(recipe) -> int:
                 camera.entity.set_pose(sapien.Pose(sapien_from_opencv_pose(view).astype(np.float32)))
                 scene.update_render()
                 camera.take_picture()
-                pictures = [camera.get_picture(name) for name in PICTURES]
-                coverage = (world._label_lut[pictures[2][..., 1]] == object_label(obj.id)).mean()
-                if coverage < params.min_coverage:
+                segmentation = camera.get_picture("Segmentation")
+                if (world._label_lut[segmentation[..., 1]] == object_label(obj.id)).mean() < params.min_coverage:
                     continue
+                camera.get_picture("Color")  # the image with the object, from the same picture
                 body = world._objects[obj.id].render
                 body.disable()
                 scene.update_render()
                 camera.take_picture()
-                [camera.get_picture(name) for name in PICTURES]
+                for name in PICTURES:
+                    camera.get_picture(name)
                 body.enable()
                 kept += 1
         world.close()
@@ -82,6 +84,8 @@ def bare_sapien_loop(recipe) -> int:
 
 def run(scenes: int = 2) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
+        # compile the shaders first (seconds, once per process), so neither side pays for it
+        run_recipe(validate_recipe(bench_recipe(Path(tmp) / "warm-up", 1)), progress=False)
         recipe = validate_recipe(bench_recipe(Path(tmp) / "out", scenes))
         start = time.perf_counter()
         stats = run_recipe(recipe, progress=False)

@@ -209,7 +209,7 @@ def run_task(
         stale.unlink()  # left by an earlier attempt of this task that did not finish
     pipeline.setup()
     rejects: list[dict] = []
-    stats = {"source": StageStats()}
+    stats = {"source": StageStats(items_in=len(task.items))}
 
     def counted_source():
         for item in pipeline.source.read(task):

@@ -126,11 +126,11 @@ class RenderPolar(Stage):
         for r, theta, camera in polar_viewpoints(centroid, p.radii, p.theta_step_deg, p.camera_height):
             if not camera_inside_free_space(camera[:3, 3], spec):
                 continue
-            seen = world.render(camera)
-            target = seen["label"] == label
+            target = world.render(camera, outputs=["label"])["label"] == label
             coverage = float(target.mean())
             if coverage < p.min_coverage:
                 continue
+            seen = world.read(["rgb"])  # the same view, with the object
             unseen = world.render(camera, hidden_object_ids=[object_id])
             kept += 1
             yield self._sample(world, obj, pose, camera, seen, unseen, target, r, theta, coverage, key)

@@ -53,6 +53,14 @@ LABEL_WALL = -2
 LABEL_CEILING = -3
 OBJECT_LABEL_OFFSET = 1000
 
+OUTPUTS = ("rgb", "depth_m", "label", "normals_world")
+_PICTURES_FOR = {  # the SAPIEN pictures each output is made from
+    "rgb": ("Color",),
+    "depth_m": ("Position",),
+    "label": ("Segmentation",),
+    "normals_world": ("Normal", "Position"),  # Position tells where nothing was drawn
+}
+
 DROP_HEIGHT = 0.002  # objects start this far above their surface, so they never start interpenetrating
 WALL_THICKNESS = 0.1
 TILT_LIMIT_DEG = 10.0
@@ -214,6 +222,7 @@ class SimWorld:
         self._label_lut[list(self._labels)] = list(self._labels.values())
         self._add_lights()
         self._camera = self._scene.add_camera("camera", width, height, np.deg2rad(fovy_deg), near, far)
+        self._pose = np.eye(4)  # OpenCV world-from-camera of the last render
 
     # -- building -----------------------------------------------------------------------------
 
@@ -331,41 +340,54 @@ class SimWorld:
         return intrinsics_matrix(self.width, self.height, self.fovy_deg)
 
     def render(
-        self, camera_pose_world_from_cam_opencv: np.ndarray, hidden_object_ids: Iterable[int] = ()
+        self,
+        camera_pose_world_from_cam_opencv: np.ndarray,
+        hidden_object_ids: Iterable[int] = (),
+        outputs: Iterable[str] = OUTPUTS,
     ) -> dict[str, np.ndarray]:
         """Render one view; hidden objects are left out entirely and restored afterwards.
 
-        Returns rgb (H, W, 3) uint8, depth_m (H, W) float32 (distance along the optical axis,
-        0 where nothing), label (H, W) int32 (see the module docstring) and normals_world
-        (H, W, 3) float32 (unit world-frame normals, 0 where nothing).
-        """
-        pose = np.asarray(camera_pose_world_from_cam_opencv, dtype=np.float64)
+        Returns the requested `outputs` of: rgb (H, W, 3) uint8, depth_m (H, W) float32
+        (distance along the optical axis, 0 where nothing), label (H, W) int32 (see the module
+        docstring) and normals_world (H, W, 3) float32 (unit world-frame normals, 0 where
+        nothing). Reading pictures back is what costs (it waits for the render), so ask only
+        for what you need and `read` more of the same view later if it turns out useful."""
+        self._pose = np.asarray(camera_pose_world_from_cam_opencv, dtype=np.float64)
         hidden = [self._objects[i].render for i in hidden_object_ids]
         for body in hidden:
             body.disable()
         try:
-            self._camera.entity.set_pose(sapien.Pose(sapien_from_opencv_pose(pose).astype(np.float32)))
+            self._camera.entity.set_pose(sapien.Pose(sapien_from_opencv_pose(self._pose).astype(np.float32)))
             self._scene.update_render()
             self._camera.take_picture()
-            color = self._camera.get_picture("Color")
-            position = self._camera.get_picture("Position")
-            segmentation = self._camera.get_picture("Segmentation")
-            normal = self._camera.get_picture("Normal")
         finally:
             for body in hidden:
                 body.enable()
-        valid = position[..., 3] < 1.0  # the depth-buffer value is 1 where nothing was drawn
-        depth = np.where(valid, -position[..., 2], 0.0).astype(np.float32)
-        world_from_gl = pose[:3, :3] @ _CV_FROM_GL_CAM
-        normals = normal[..., :3] @ world_from_gl.T
-        norm = np.linalg.norm(normals, axis=-1, keepdims=True)
-        normals = np.where(valid[..., None] & (norm > 0), normals / np.maximum(norm, 1e-12), 0.0)
-        return {
-            "rgb": np.round(np.clip(color[..., :3], 0.0, 1.0) * 255).astype(np.uint8),
-            "depth_m": depth,
-            "label": self._label_lut[segmentation[..., 1]],
-            "normals_world": normals.astype(np.float32),
-        }
+        return self.read(outputs)
+
+    def read(self, outputs: Iterable[str] = OUTPUTS) -> dict[str, np.ndarray]:
+        """More outputs of the view `render` took last (see `render`)."""
+        outputs = set(outputs)
+        if not outputs <= set(OUTPUTS):
+            raise ValueError(f"unknown render outputs {sorted(outputs - set(OUTPUTS))}; choose from {OUTPUTS}")
+        needed = {picture for name in outputs for picture in _PICTURES_FOR[name]}
+        pictures = {name: self._camera.get_picture(name) for name in sorted(needed)}
+        frame = {}
+        if "rgb" in outputs:
+            frame["rgb"] = np.round(np.clip(pictures["Color"][..., :3], 0.0, 1.0) * 255).astype(np.uint8)
+        if "label" in outputs:
+            frame["label"] = self._label_lut[pictures["Segmentation"][..., 1]]
+        if "Position" in pictures:
+            valid = pictures["Position"][..., 3] < 1.0  # the depth-buffer value is 1 where nothing was drawn
+        if "depth_m" in outputs:
+            frame["depth_m"] = np.where(valid, -pictures["Position"][..., 2], 0.0).astype(np.float32)
+        if "normals_world" in outputs:
+            world_from_gl = self._pose[:3, :3] @ _CV_FROM_GL_CAM
+            normals = pictures["Normal"][..., :3] @ world_from_gl.T
+            norm = np.linalg.norm(normals, axis=-1, keepdims=True)
+            normals = np.where(valid[..., None] & (norm > 0), normals / np.maximum(norm, 1e-12), 0.0)
+            frame["normals_world"] = normals.astype(np.float32)
+        return frame
 
     # -- lifetime -----------------------------------------------------------------------------
 

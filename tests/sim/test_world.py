@@ -389,3 +389,17 @@ def test_camera_inside_free_space(spec):
         p for _, _, p in polar_viewpoints(o.position, radii=(1.0, 1.5)) if camera_inside_free_space(p[:3, 3], spec)
     ]
     assert views, "some viewpoints are free"
+
+
+def test_partial_render_and_read_back_match_a_full_render(world, best_views, spec):
+    obj = spec.objects[0]
+    pose, _ = best_views[obj.id]
+    full = world.render(pose)
+    label_only = world.render(pose, outputs=["label"])
+    assert set(label_only) == {"label"}
+    assert np.array_equal(label_only["label"], full["label"])
+    rest = world.read(["rgb", "depth_m", "normals_world"])
+    for name in ("rgb", "depth_m", "normals_world"):
+        assert np.array_equal(rest[name], full[name])
+    with pytest.raises(ValueError, match="unknown render outputs"):
+        world.read(["colour"])
