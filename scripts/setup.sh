@@ -14,10 +14,10 @@ pip=("$venv/bin/python" -m pip install --quiet --disable-pip-version-check)
 say "installing Python packages (torch CPU build, webdataset, sapien, ...)"
 # torch first and pinned: an unpinned torch pulls a multi-GB CUDA build.
 "${pip[@]}" torch==2.13.0
-# sapien without its declared opencv-python (it would clobber opencv-python-headless's cv2);
-# its real dependencies are in pyproject.toml.
-"${pip[@]}" --no-deps sapien==3.0.3
 "${pip[@]}" -e ".[dev]"
+# sapien last and without its declared opencv-python (it would clobber opencv-python-headless's
+# cv2); its real dependencies are in pyproject.toml.
+"${pip[@]}" --no-deps sapien==3.0.3
 
 if "$venv/bin/python" -c "from spfactory.sim.device import check_render_device; check_render_device()" 2>/dev/null; then
   say "SAPIEN render device: found"
