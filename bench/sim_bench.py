@@ -82,7 +82,7 @@ def bare_sapien_loop(recipe) -> int:
     return kept
 
 
-def run(scenes: int = 2) -> dict:
+def run(scenes: int = 3) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         # compile the shaders first (seconds, once per process), so neither side pays for it
         run_recipe(validate_recipe(bench_recipe(Path(tmp) / "warm-up", 1)), progress=False)

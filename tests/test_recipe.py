@@ -131,3 +131,21 @@ def test_committed_schemas_are_up_to_date():
 @pytest.mark.parametrize("recipe", sorted((ROOT / "recipes").glob("*.yaml")), ids=lambda p: p.name)
 def test_every_shipped_recipe_is_valid(recipe):
     load_recipe(recipe)
+
+
+def test_a_stage_with_backends_names_them_when_the_backend_is_wrong():
+    from spfactory.core import registry
+    from spfactory.core.engine import Stage
+
+    class Detect(Stage):
+        name, backend = "detect_for_test", "owlv2"
+
+    registry.register_stage(Detect)
+    try:
+        assert registry.lookup("stage", "detect_for_test", "owlv2") is Detect
+        with pytest.raises(registry.UnknownComponent, match="has no backend 'yolo'; valid backends: owlv2"):
+            registry.lookup("stage", "detect_for_test", "yolo")
+        with pytest.raises(registry.UnknownComponent, match="needs a `backend`; valid backends: owlv2"):
+            registry.lookup("stage", "detect_for_test")
+    finally:
+        del registry._registry["stage"]["detect_for_test:owlv2"]

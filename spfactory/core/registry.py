@@ -63,7 +63,7 @@ def lookup(kind: str, name: str, backend: str | None = None) -> type:
         return known[key]
     backends = sorted(k.split(":", 1)[1] for k in known if k.startswith(name + ":"))
     if backends:
-        wanted = f"backend {backend!r}" if backend else "a backend"
-        raise UnknownComponent(f"{kind} {name!r} needs {wanted} from: {', '.join(backends)}")
+        problem = f"has no backend {backend!r}" if backend else "needs a `backend`"
+        raise UnknownComponent(f"{kind} {name!r} {problem}; valid backends: {', '.join(backends)}")
     names = sorted({k.split(":", 1)[0] for k in known})
     raise UnknownComponent(f"unknown {kind} {name!r}; valid {kind}s: {', '.join(names)}")

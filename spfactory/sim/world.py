@@ -382,11 +382,11 @@ class SimWorld:
         if "depth_m" in outputs:
             frame["depth_m"] = np.where(valid, -pictures["Position"][..., 2], 0.0).astype(np.float32)
         if "normals_world" in outputs:
-            world_from_gl = self._pose[:3, :3] @ _CV_FROM_GL_CAM
+            world_from_gl = (self._pose[:3, :3] @ _CV_FROM_GL_CAM).astype(np.float32)
             normals = pictures["Normal"][..., :3] @ world_from_gl.T
-            norm = np.linalg.norm(normals, axis=-1, keepdims=True)
-            normals = np.where(valid[..., None] & (norm > 0), normals / np.maximum(norm, 1e-12), 0.0)
-            frame["normals_world"] = normals.astype(np.float32)
+            normals /= np.maximum(np.sqrt(np.einsum("...i,...i->...", normals, normals)), 1e-12)[..., None]
+            normals[~valid] = 0.0
+            frame["normals_world"] = normals
         return frame
 
     # -- lifetime -----------------------------------------------------------------------------
