@@ -32,6 +32,15 @@ class RLE(_Strict):
     counts: str
 
 
+class Verification(_Strict):
+    """The re-detection on the inpainted image that checked the object is really gone."""
+
+    model: str
+    iou_threshold: float
+    max_iou: float = Field(description="largest IoU of a same-category detection with the removed box (0 if none)")
+    score: float | None = Field(None, description="score of that detection; null when none was found")
+
+
 class ObjectAnnotation(_Strict):
     category: str
     bbox: tuple[float, float, float, float] = Field(description="xyxy in pixels")
@@ -41,6 +50,7 @@ class ObjectAnnotation(_Strict):
     model: str | None = Field(None, description="model id or backend that produced it")
     receptacle_id: int | None = Field(None, description="id of the receptacle it stands on (0 = floor)")
     position: tuple[float, float, float] | None = Field(None, description="world xyz of its base, metres")
+    verification: Verification | None = None
 
 
 class Receptacle(_Strict):

@@ -1,0 +1,22 @@
+"""`spfactory build`: the real-image pipeline, as sources and stages of the engine.
+
+Data flow (every item is a `spfactory.core.sample.Sample`):
+
+  source      yields one Sample per input image: key = hashed_key(uri), meta = {"source":
+              {"kind", "uri"}, "objects": [], "receptacles": []}; local sources also set
+              files["orig.jpg"] (decoded RGB uint8 array) and meta["width"/"height"]; URL
+              sources leave files empty for the download stage.
+  download    fetches meta["source"]["uri"], fills files["orig.jpg"], width, height.
+  detect      appends meta["objects"]: {"category", "bbox" (xyxy, pixels of orig.jpg),
+              "score", "stage": "detect", "model"}; an image with none is rejected.
+  segment     adds "mask" (COCO RLE, dilated) to each object; drops objects whose mask is
+              too large; rejects the image when none is left.
+  inpaint     fans out: one Sample per removed object (or object group), key =
+              hashed_key(image key, object index...), files["jpg"] = the inpainted image,
+              files["orig.jpg"] = the original, meta["objects"] = the removed object(s).
+  verify      re-detects on files["jpg"]; rejects when the removed category is found again
+              where it was; records the verification in each object's "verification".
+
+Stages fill in `meta["extra"]` with anything producer-specific; the engine adds `split` and
+`provenance` before writing, and the shard writer validates against the sample schema.
+"""
