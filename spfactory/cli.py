@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from spfactory.core.engine import OutputConflict, run_recipe
+from spfactory.core.engine import OutputConflict, StageCheckError, run_recipe
 from spfactory.core.recipe import RecipeError, load_recipe
 from spfactory.core.registry import UnknownComponent, lookup
 
@@ -38,7 +38,7 @@ def _user_errors():
     """The errors a user can fix: shown as one message with exit code 2, never a traceback."""
     from spfactory.sim.device import RenderDeviceError
 
-    return (RecipeError, UnknownComponent, OutputConflict, RenderDeviceError)
+    return (RecipeError, UnknownComponent, OutputConflict, StageCheckError, RenderDeviceError)
 
 
 def _run(recipe_path: Path, overrides: list[str] | None, overwrite: bool, simulator: bool) -> None:

@@ -17,6 +17,14 @@ Data flow (every item is a `spfactory.core.sample.Sample`):
   verify      re-detects on files["jpg"]; rejects when the removed category is found again
               where it was; records the verification in each object's "verification".
 
+Ground truth: sources that know the objects (COCO files) put them in
+meta["extra"]["ground_truth"] = [{"category", "bbox" (xyxy pixels), "mask" (COCO RLE or
+absent)}], with categories already mapped to ours; the weight-free `coco` backends of detect
+and segment read them from there.
+
+Model stages check their model exists in `check()` (run once, before any task, in the main
+process) and load it in `setup()` (once per worker).
+
 Stages fill in `meta["extra"]` with anything producer-specific; the engine adds `split` and
 `provenance` before writing, and the shard writer validates against the sample schema.
 """

@@ -62,6 +62,10 @@ class Source:
         yield from task.items
 
 
+class StageCheckError(ValueError):
+    """A stage cannot run as configured (a missing model, say); the message says what to pass."""
+
+
 class Stage:
     """One step: a batch of items in, the survivors (or `Reject`s) out.
 
@@ -74,6 +78,10 @@ class Stage:
 
     def __init__(self, params: Params, recipe):
         self.params, self.recipe = params, recipe
+
+    def check(self) -> None:
+        """Cheap checks run once before any task, in the main process (e.g. that a model
+        path exists); raise `StageCheckError` with what to pass instead."""
 
     def setup(self) -> None:
         pass
@@ -349,9 +357,11 @@ def run_recipe(recipe, overwrite: bool = False, progress: bool = True) -> dict:
     from spfactory.core.executors import executor_for
 
     output = Path(recipe.output)
-    prepare_output(recipe, output, overwrite)
     pipeline = Pipeline(recipe)
+    for stage in pipeline.stages:
+        stage.check()  # before anything is written
     tasks = pipeline.plan()
+    prepare_output(recipe, output, overwrite)
     results = finished_results(output, tasks, pipeline.hash)
     pending = [t for t in tasks if t.id not in results]
     for leftover in (output / "shards").glob("*.tmp"):
