@@ -24,6 +24,13 @@ SetOption = Annotated[
     list[str] | None,
     typer.Option("--set", help="override a recipe key, e.g. --set seed=3 --set stages.render_polar.width=640"),
 ]
+ExecutorOption = Annotated[
+    str | None,
+    typer.Option(
+        "--executor",
+        help="local or ray (shorthand for --set executor.kind=...; a cluster address: --set executor.address=auto)",
+    ),
+]
 OverwriteOption = Annotated[
     bool, typer.Option("--overwrite", help="delete an output folder made by a different recipe and start again")
 ]
@@ -41,9 +48,12 @@ def _user_errors():
     return (RecipeError, UnknownComponent, OutputConflict, StageCheckError, RenderDeviceError)
 
 
-def _run(recipe_path: Path, overrides: list[str] | None, overwrite: bool, simulator: bool) -> None:
+def _run(
+    recipe_path: Path, overrides: list[str] | None, executor: str | None, overwrite: bool, simulator: bool
+) -> None:
+    overrides = [*(overrides or []), *([f"executor.kind={executor}"] if executor else [])]
     try:
-        recipe = load_recipe(recipe_path, overrides or [])
+        recipe = load_recipe(recipe_path, overrides)
         is_sim = lookup("source", recipe.source.kind).simulator
         if simulator != is_sim:
             other = "render-sim" if is_sim else "build"
@@ -65,19 +75,23 @@ def _run(recipe_path: Path, overrides: list[str] | None, overwrite: bool, simula
 
 
 @app.command("render-sim")
-def render_sim(recipe: RecipeArg, set_: SetOption = None, overwrite: OverwriteOption = False) -> None:
+def render_sim(
+    recipe: RecipeArg, set_: SetOption = None, executor: ExecutorOption = None, overwrite: OverwriteOption = False
+) -> None:
     """Render paired Semantic Placement views of simulated rooms in SAPIEN into shards.
 
     Re-running the same recipe resumes: finished shards are kept, the rest is redone."""
-    _run(recipe, set_, overwrite, simulator=True)
+    _run(recipe, set_, executor, overwrite, simulator=True)
 
 
 @app.command()
-def build(recipe: RecipeArg, set_: SetOption = None, overwrite: OverwriteOption = False) -> None:
+def build(
+    recipe: RecipeArg, set_: SetOption = None, executor: ExecutorOption = None, overwrite: OverwriteOption = False
+) -> None:
     """Run a dataset recipe (image sources and stages) into shards.
 
     Re-running the same recipe resumes: finished shards are kept, the rest is redone."""
-    _run(recipe, set_, overwrite, simulator=False)
+    _run(recipe, set_, executor, overwrite, simulator=False)
 
 
 @app.command()

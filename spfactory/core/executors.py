@@ -1,6 +1,7 @@
-"""Executors run tasks: here in this process, or in a pool of worker processes.
+"""Executors run tasks: in this process, in a pool of worker processes, or on a Ray cluster.
 
-Both call the engine's `run_task`; stages never know which executor runs them."""
+All call the engine's `run_task` with a `Pipeline` built (and set up) once per worker;
+stages never know which executor runs them."""
 
 from __future__ import annotations
 
@@ -16,9 +17,8 @@ from tqdm import tqdm
 from spfactory.core.engine import Pipeline, Task, TaskResult, recipe_from_json, run_task
 
 
-class LocalExecutor:
-    def __init__(self, workers: int):
-        self.workers = workers
+class Executor:
+    """Runs tasks and yields their results as they finish, with a progress bar over items."""
 
     def run(self, recipe, tasks: list[Task], output: Path, progress: bool, skipped: int = 0) -> Iterator[TaskResult]:
         if not tasks:
@@ -36,6 +36,14 @@ class LocalExecutor:
                 samples += result.samples
                 bar.set_postfix(samples=samples, refresh=False)
                 yield result
+
+    def _results(self, recipe, tasks: list[Task], output: Path, bar: tqdm) -> Iterator[TaskResult]:
+        raise NotImplementedError
+
+
+class LocalExecutor(Executor):
+    def __init__(self, workers: int):
+        self.workers = workers
 
     def _results(self, recipe, tasks, output, bar) -> Iterator[TaskResult]:
         if self.workers == 1:
@@ -82,5 +90,41 @@ def _run_in_worker(task: dict, output: str) -> dict:
     return asdict(result)
 
 
-def executor_for(config) -> LocalExecutor:
+class RayExecutor(Executor):
+    """Tasks on a Ray cluster: `workers` actors each hold the pipeline (models set up once per
+    actor) and ask for the most CPUs and GPUs any stage declares. The output folder must be
+    on storage every node sees."""
+
+    def __init__(self, workers: int, address: str | None):
+        self.workers, self.address = workers, address
+
+    def _results(self, recipe, tasks, output, bar) -> Iterator[TaskResult]:
+        import ray
+        from ray.util import ActorPool
+
+        if not ray.is_initialized():
+            ray.init(address=self.address, log_to_driver=False, configure_logging=False)
+        pipeline = Pipeline(recipe)
+        cpus = max([1.0, *(s.resources.cpus for s in pipeline.stages)])
+        gpus = max([0.0, *(s.resources.gpus for s in pipeline.stages)])
+        actor = ray.remote(num_cpus=cpus, num_gpus=gpus)(_PipelineActor)
+        recipe_json = recipe.model_dump(mode="json")
+        pool = ActorPool([actor.remote(recipe_json) for _ in range(min(self.workers, len(tasks)))])
+        sizes = {t.id: len(t.items) for t in tasks}
+        for result in pool.map_unordered(lambda a, t: a.run.remote(asdict(t), str(output)), tasks):
+            bar.update(sizes[result["task"]])
+            yield TaskResult(**{k: v for k, v in result.items() if k != "samples"})
+
+
+class _PipelineActor:
+    def __init__(self, recipe_json: dict):
+        self.pipeline = Pipeline(recipe_from_json(recipe_json))
+
+    def run(self, task: dict, output: str) -> dict:
+        return asdict(run_task(self.pipeline, Task(**task), Path(output)))
+
+
+def executor_for(config) -> Executor:
+    if config.kind == "ray":
+        return RayExecutor(config.workers, config.address)
     return LocalExecutor(config.workers)

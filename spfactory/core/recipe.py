@@ -34,8 +34,13 @@ class ShardLimits(Params):
 
 
 class ExecutorConfig(Params):
-    kind: Literal["local"] = Field("local", description="where tasks run: local (a process pool)")
-    workers: int = Field(1, ge=1, description="processes; 1 runs tasks in this process")
+    kind: Literal["local", "ray"] = Field(
+        "local", description="where tasks run: local (this machine, a process pool) or ray (a Ray cluster)"
+    )
+    workers: int = Field(1, ge=1, description="local: processes (1 = this process); ray: pipeline actors")
+    address: str | None = Field(
+        None, description="ray: the cluster address ('auto' = the running cluster); default: start a local Ray"
+    )
 
 
 def _component_union(kind: str, key: str):
