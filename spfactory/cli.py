@@ -131,3 +131,20 @@ def show(
     except FileNotFoundError as error:
         _fail(str(error))
     typer.echo(f"contact sheet: {sheet}\nHTML gallery:  {page}")
+
+
+@app.command("export-coco")
+def export_coco_command(
+    output: Annotated[Path, typer.Argument(help="a run's output folder, e.g. out/sim-demo", show_default=False)],
+    destination: Annotated[Path, typer.Argument(help="the COCO folder to write", show_default=False)],
+    split: Annotated[str | None, typer.Option(help="only this split (train, val); default all")] = None,
+) -> None:
+    """Export a run's with-object images and object masks as a COCO dataset (images/, annotations.json),
+    with the true empty scenes in empty/ (render-sim runs): the input of recipes/demo-build.yaml."""
+    from spfactory.export import export_coco
+
+    try:
+        path = export_coco(output, destination, split=split)
+    except (FileNotFoundError, ValueError) as error:
+        _fail(str(error))
+    typer.echo(f"wrote {path}")

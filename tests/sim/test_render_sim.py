@@ -165,3 +165,25 @@ def test_render_sim_refuses_a_non_simulator_recipe(tmp_path):
         [sys.executable, "-m", "spfactory", "render-sim", str(recipe)], capture_output=True, text=True, cwd=ROOT
     )
     assert done.returncode == 2 and "spfactory build" in done.stderr
+
+
+def test_export_coco_writes_what_pycocotools_reads(sim_run, sim_samples, tmp_path):
+    from pycocotools.coco import COCO
+
+    from spfactory.export import export_coco
+
+    coco = COCO(str(export_coco(sim_run, tmp_path / "coco")))
+    by_key = {s["key"]: s for s in sim_samples}
+    assert len(coco.imgs) == len(sim_samples)
+    names = {c["id"]: c["name"] for c in coco.cats.values()}
+    for image in coco.imgs.values():
+        sample = by_key[image["spfactory_key"]]
+        (annotation,) = coco.imgToAnns[image["id"]]
+        assert names[annotation["category_id"]] == sample["category"]
+        assert np.array_equal(coco.annToMask(annotation).astype(bool), sample["target"])
+        x, y, w, h = annotation["bbox"]
+        assert [x, y, x + w, y + h] == sample["objects"][0]["bbox"]
+        picture = cv2.imread(str(tmp_path / "coco" / "images" / image["file_name"]))[..., ::-1]
+        assert np.array_equal(picture, sample["image_with_object"])  # copied, not re-encoded
+        empty = cv2.imread(str(tmp_path / "coco" / image["empty_file_name"]))[..., ::-1]
+        assert np.array_equal(empty, sample["image"])
