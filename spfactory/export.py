@@ -46,7 +46,10 @@ def export_coco(
                 "spfactory_key": meta["key"],
             }
         )
-        for obj in meta["objects"]:
+        # the SP target(s), then the other objects in view (present in both images)
+        targets = [(obj, True) for obj in meta["objects"]]
+        others = [(obj, False) for obj in meta.get("extra", {}).get("other_objects", [])]
+        for obj, is_target in targets + others:
             x0, y0, x1, y1 = obj["bbox"]
             annotations.append(
                 {
@@ -57,6 +60,7 @@ def export_coco(
                     "area": mask_area(obj["mask"]),
                     "segmentation": obj["mask"],
                     "iscrowd": 0,
+                    "spfactory_target": is_target,  # absent from the empty image
                 }
             )
     coco = {

@@ -147,7 +147,8 @@ def _describe(origin: str, error: dict, raw: dict) -> str:
     loc = [part for part in error["loc"] if not (isinstance(part, str) and part in _tags())]
     where = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in loc).lstrip(".") or "(top level)"
     kind = error["type"]
-    if kind == "union_tag_invalid":
+    top_level = loc == ["source"] or (len(loc) == 2 and loc[0] == "stages")  # a source or a stage itself
+    if kind == "union_tag_invalid" and top_level:
         value = _at(raw, loc)
         key = "stage" if loc and loc[0] == "stages" else "kind"
         what = "stage" if key == "stage" else loc[0]
@@ -156,7 +157,7 @@ def _describe(origin: str, error: dict, raw: dict) -> str:
         except registry.UnknownComponent as unknown:
             return f"{where}.{key}: {unknown}"
         return f"{where}: not a valid {what}"
-    if kind == "union_tag_not_found":
+    if kind == "union_tag_not_found" and top_level:
         key = "stage" if loc and loc[0] == "stages" else "kind"
         return f"{where}: missing key {key!r} (which {key} to run)"
     if kind == "missing":

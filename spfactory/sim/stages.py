@@ -21,6 +21,7 @@ from spfactory.sim.viewpoints import camera_inside_free_space, polar_viewpoints
 from spfactory.sim.world import LABEL_FLOOR, OBJECT_LABEL_OFFSET, SimWorld, object_label
 
 UP_COSINE = 0.9  # a pixel is on an upward-facing surface when cos(normal, up) > 0.9 (the paper's RSP)
+MIN_OTHER_PIXELS = 64  # other objects smaller than this in a view are not recorded
 
 
 class RoomsParams(Params):
@@ -126,16 +127,28 @@ class RenderPolar(Stage):
         for r, theta, camera in polar_viewpoints(centroid, p.radii, p.theta_step_deg, p.camera_height):
             if not camera_inside_free_space(camera[:3, 3], spec):
                 continue
-            target = world.render(camera, outputs=["label"])["label"] == label
+            labels = world.render(camera, outputs=["label"])["label"]
+            target = labels == label
             coverage = float(target.mean())
             if coverage < p.min_coverage:
                 continue
-            seen = world.read(["rgb"])  # the same view, with the object
+            seen = {**world.read(["rgb"]), "label": labels}  # the same view, with the object
             unseen = world.render(camera, hidden_object_ids=[object_id])
             kept += 1
             yield self._sample(world, obj, pose, camera, seen, unseen, target, r, theta, coverage, key)
         if kept == 0:
             yield Reject(key, f"no viewpoint where the object covers >= {p.min_coverage:.0%} of the frame")
+
+    @staticmethod
+    def _other_objects(spec: SceneSpec, labels: np.ndarray, target_id: int) -> list[dict]:
+        """The other objects in view (not SP targets: they stay in both images), so detectors
+        can be scored on every object a picture shows (`spfactory export-coco`, `audit`)."""
+        others = []
+        for other in spec.objects:
+            mask = labels == object_label(other.id)
+            if other.id != target_id and mask.sum() >= MIN_OTHER_PIXELS:
+                others.append({"category": other.category, "bbox": mask_bbox(mask), "mask": encode_rle(mask)})
+        return others
 
     def _sample(self, world, obj, pose, camera, seen, unseen, target, r, theta, coverage, key) -> Sample:
         spec = world.spec
@@ -180,7 +193,7 @@ class RenderPolar(Stage):
             ],
             "receptacles": receptacles,
             "camera": {"K": world.intrinsics().tolist(), "world_from_camera": camera.tolist()},
-            "extra": {"coverage": coverage},
+            "extra": {"coverage": coverage, "other_objects": self._other_objects(spec, seen["label"], obj.id)},
         }
         files = {
             "jpg": unseen["rgb"],

@@ -176,9 +176,14 @@ def test_export_coco_writes_what_pycocotools_reads(sim_run, sim_samples, tmp_pat
     by_key = {s["key"]: s for s in sim_samples}
     assert len(coco.imgs) == len(sim_samples)
     names = {c["id"]: c["name"] for c in coco.cats.values()}
+    assert len(coco.anns) > len(coco.imgs)  # some views show other objects too
     for image in coco.imgs.values():
         sample = by_key[image["spfactory_key"]]
-        (annotation,) = coco.imgToAnns[image["id"]]
+        annotation, *others = coco.imgToAnns[image["id"]]
+        assert annotation["spfactory_target"] and not any(o["spfactory_target"] for o in others)
+        assert len(others) == len(sample["meta"]["extra"]["other_objects"])
+        for other in others:  # the other objects in view are not where the target was
+            assert not (coco.annToMask(other).astype(bool) & sample["target"]).any()
         assert names[annotation["category_id"]] == sample["category"]
         assert np.array_equal(coco.annToMask(annotation).astype(bool), sample["target"])
         x, y, w, h = annotation["bbox"]
