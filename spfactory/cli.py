@@ -148,3 +148,27 @@ def export_coco_command(
     except (FileNotFoundError, ValueError) as error:
         _fail(str(error))
     typer.echo(f"wrote {path}")
+
+
+@app.command()
+def audit(
+    recipe: RecipeArg,
+    set_: SetOption = None,
+    report: Annotated[Path, typer.Option(help="folder for audit.md, audit.json and examples.png")] = Path(
+        "out/audit"
+    ),
+    limit: Annotated[int | None, typer.Option(help="audit at most this many images")] = None,
+) -> None:
+    """Measure the real-image pipeline on sim renders whose empty scenes are known: detection
+    precision/recall, mask IoU, inpainting PSNR/SSIM against the true empty render, verification.
+
+    The recipe's source must be `coco`, reading a folder written by `spfactory export-coco`."""
+    from spfactory.audit import run_audit
+
+    try:
+        resolved = load_recipe(recipe, set_ or [])
+        results = run_audit(resolved, report, limit=limit)
+    except (*_user_errors(), FileNotFoundError) as error:
+        _fail(str(error))
+    typer.echo((report / "audit.md").read_text())
+    typer.echo(f"report: {report / 'audit.md'} ({results['images']} images; examples: {report / 'examples.png'})")

@@ -1,0 +1,305 @@
+"""The `inpaint` stage: removes detected objects from each image, one output sample per removal.
+
+Fan-out: an image with N usable objects gives N samples, key = hashed_key(image key, "obj", i),
+with only object i's (already dilated) mask inpainted; files["orig.jpg"] stays the original,
+files["jpg"] is the inpainted image and meta["objects"] = [object i].
+
+Multi-object samples (`multi_object: p`): with probability p (drawn from the image key and the
+recipe seed), an image also gives one sample where a PAIR of objects of the same category is
+removed together with 1-2 DISTRACTORS, objects of other categories. The pair are the targets
+(meta["objects"]: the SP target is where they were, for their one category); the distractors
+are recorded in meta["extra"]["distractors"]. Distractors are removed too so that inpainting
+traces are not a give-away of where the target is, and they are of other categories so that no
+removed object of the queried category is missing from the target. Images without such a pair
+and at least one object of another category give no multi-object sample.
+
+Backends: opencv (cv2.inpaint, no weights), lama (big-lama TorchScript), sd (diffusers) and
+mixture (per sample, one of several configured backends, by weight, drawn from the sample key
+and the recipe seed). Whatever the backend, the output is composited: pixels outside the hole
+are the original's, bit for bit. Stable Diffusion's noise is seeded from the task seed and the
+sample key.
+
+Each output records in meta["extra"]: "image_key" (the input image), "removed" ({"targets",
+"distractors"}: indices into the image's objects), "inpaint_backend" (and, for a mixture,
+"inpaint_choice", the index of the choice used)."""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Annotated, Literal, Union
+
+import numpy as np
+from pydantic import Discriminator, Field, Tag, create_model
+
+from spfactory.build.inpainters import (
+    Failed,
+    Inpainter,
+    LamaOptions,
+    OpenCVOptions,
+    SDOptions,
+    inpainter_for,
+)
+from spfactory.core.engine import Resources, Stage, Task, derive_seed
+from spfactory.core.masks import decode_rle
+from spfactory.core.recipe import Params
+from spfactory.core.registry import register_stage, tag
+from spfactory.core.sample import Reject, Sample, hashed_key
+
+
+class FanOutParams(Params):
+    multi_object: float | None = Field(
+        None,
+        ge=0,
+        le=1,
+        description="probability that an image also gives a sample with a same-category pair plus 1-2 "
+        "distractors removed; null: single objects only",
+    )
+
+
+class OpenCVParams(FanOutParams, OpenCVOptions):
+    pass
+
+
+class LamaParams(FanOutParams, LamaOptions):
+    pass
+
+
+class SDParams(FanOutParams, SDOptions):
+    pass
+
+
+def _choice(options: type[Params], backend: str) -> type[Params]:
+    """A mixture entry: a backend's options plus its name and weight."""
+    return create_model(
+        f"{options.__name__.removesuffix('Options')}Choice",
+        __base__=options,
+        backend=(Literal[backend], Field(description="the backend of this choice")),
+        weight=(float, Field(gt=0, description="relative frequency (weights are normalised to sum to 1)")),
+    )
+
+
+CHOICE_OPTIONS = {"opencv": OpenCVOptions, "lama": LamaOptions, "sd": SDOptions}
+
+
+def _choice_tag(value) -> str | None:
+    backend = value.get("backend") if isinstance(value, dict) else getattr(value, "backend", None)
+    return tag("inpaint", backend) if isinstance(backend, str) else None
+
+
+# Tagged like the stage of that backend, so recipe errors read stages[0].choices[1].weight (the
+# recipe drops registered tags from error paths); a custom error type because the recipe reads
+# pydantic's own tag errors as a wrong stage name.
+_CHOICES = tuple(
+    Annotated[_choice(options, name), Tag(tag("inpaint", name))] for name, options in CHOICE_OPTIONS.items()
+)
+MixtureChoice = Annotated[
+    Union[_CHOICES],  # noqa: UP007 (built at run time)
+    Discriminator(
+        _choice_tag,
+        custom_error_type="invalid_backend",
+        custom_error_message=f"each choice needs a `backend`, one of: {', '.join(CHOICE_OPTIONS)}",
+    ),
+]
+
+
+class MixtureParams(FanOutParams):
+    choices: list[MixtureChoice] = Field(
+        min_length=1,
+        description="backends to pick from per sample, each with its parameters and a weight "
+        "(the paper: lama 0.6, sd 0.4)",
+    )
+
+
+@dataclass(frozen=True)
+class Removal:
+    """One output sample to make: which objects of the image are targets and which are distractors."""
+
+    key: str
+    targets: tuple[int, ...]
+    distractors: tuple[int, ...] = ()
+
+
+class Inpaint(Stage):
+    """Removes each object (and optionally groups of objects) from the image, one sample each."""
+
+    name = "inpaint"
+
+    def __init__(self, params, recipe):
+        super().__init__(params, recipe)
+        self.inpainters: list[Inpainter] = [inpainter_for(options) for options in self._options()]
+        self.resources = Resources(gpus=1 if any(i.needs_gpu for i in self.inpainters) else 0)
+
+    def _options(self) -> list[Params]:
+        return [self.params]
+
+    def choose(self, key: str) -> int:
+        """Which of `self.inpainters` fills the sample with this key."""
+        return 0
+
+    def check(self) -> None:
+        for inpainter in self.inpainters:
+            inpainter.check()
+
+    def setup(self) -> None:
+        for inpainter in self.inpainters:
+            inpainter.load()
+
+    def process(self, batch: list[Sample], task: Task):
+        for sample in batch:
+            yield from self._fan_out(sample, task)
+
+    def _fan_out(self, sample: Sample, task: Task):
+        image = sample.files.get("orig.jpg")
+        if not isinstance(image, np.ndarray) or image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+            yield Reject(sample.key, "no decoded RGB image in files['orig.jpg'] (run a source or download stage first)")
+            return
+        objects = sample.meta.get("objects") or []
+        if not objects:
+            yield Reject(sample.key, "the image has no objects to remove")
+            return
+        masks: dict[int, np.ndarray] = {}
+        removals = []
+        for index, obj in enumerate(objects):
+            key = hashed_object_key(sample.key, index)
+            mask, problem = _object_mask(obj, image.shape[:2])
+            if problem:
+                yield Reject(key, problem, {"image_key": sample.key, "object_index": index})
+                continue
+            masks[index] = mask
+            removals.append(Removal(key, (index,)))
+        group = self._group(sample.key, objects, masks)
+        if group:
+            removals.append(group)
+        yield from self._inpaint(sample, image, masks, removals, task)
+
+    def _group(self, image_key: str, objects: list[dict], masks: dict[int, np.ndarray]) -> Removal | None:
+        """The multi-object removal of this image, if it gets one (see the module docstring)."""
+        if not self.params.multi_object:
+            return None
+        rng = np.random.default_rng(derive_seed(self.recipe.seed, "inpaint-multi-object", image_key))
+        if rng.random() >= self.params.multi_object:
+            return None
+        by_category: dict[str, list[int]] = {}
+        for index in masks:
+            by_category.setdefault(objects[index]["category"], []).append(index)
+        paired = sorted(category for category, found in by_category.items() if len(found) >= 2)
+        if not paired:
+            return None
+        category = paired[rng.integers(len(paired))]
+        others = [index for index in masks if objects[index]["category"] != category]
+        if not others:
+            return None
+        targets = sorted(rng.choice(by_category[category], 2, replace=False).tolist())
+        count = min(len(others), int(rng.integers(1, 3)))
+        distractors = sorted(rng.choice(others, count, replace=False).tolist())
+        key = hashed_object_key(image_key, *targets, "distractors", *distractors)
+        return Removal(key, tuple(targets), tuple(distractors))
+
+    def _inpaint(self, sample: Sample, image: np.ndarray, masks: dict, removals: list[Removal], task: Task):
+        by_inpainter: dict[int, list[Removal]] = {}
+        for removal in removals:
+            by_inpainter.setdefault(self.choose(removal.key), []).append(removal)
+        outputs: dict[str, Sample | Reject] = {}
+        for choice, chosen in by_inpainter.items():
+            holes = [np.logical_or.reduce([masks[i] for i in r.targets + r.distractors]) for r in chosen]
+            seeds = [derive_seed(task.seed, "inpaint", r.key) for r in chosen]
+            filled = self.inpainters[choice].inpaint(image, holes, seeds)
+            for removal, hole, result in zip(chosen, holes, filled):
+                if isinstance(result, Failed):
+                    outputs[removal.key] = Reject(removal.key, result.reason, {"image_key": sample.key})
+                else:
+                    outputs[removal.key] = self._output(sample, removal, composite(image, result, hole), choice)
+        yield from (outputs[removal.key] for removal in removals)  # in object order, whichever backend
+
+    def _output(self, sample: Sample, removal: Removal, inpainted: np.ndarray, choice: int) -> Sample:
+        meta = copy.deepcopy(sample.meta)  # later stages annotate objects in place: no sharing
+        objects = meta["objects"]
+        meta["key"] = removal.key
+        meta["objects"] = [objects[i] for i in removal.targets]
+        extra = meta.setdefault("extra", {})
+        extra.update(
+            image_key=sample.key,
+            removed={"targets": list(removal.targets), "distractors": list(removal.distractors)},
+            **self._backend_record(choice),
+        )
+        if removal.distractors:
+            extra["distractors"] = [objects[i] for i in removal.distractors]
+        return Sample(removal.key, meta, {**sample.files, "jpg": inpainted})
+
+    def _backend_record(self, choice: int) -> dict:
+        return {"inpaint_backend": self.backend}
+
+
+def hashed_object_key(image_key: str, *parts: object) -> str:
+    return hashed_key(image_key, "obj", *parts)
+
+
+def composite(original: np.ndarray, inpainted: np.ndarray, hole: np.ndarray) -> np.ndarray:
+    """mask * inpainted + (1 - mask) * original, with a binary mask: outside the hole, the original's pixels."""
+    if inpainted.shape != original.shape:
+        raise ValueError(f"the inpainter returned shape {inpainted.shape} for an image of shape {original.shape}")
+    return np.where(hole[..., None], inpainted, original)
+
+
+def _object_mask(obj: dict, shape: tuple[int, int]) -> tuple[np.ndarray | None, str | None]:
+    """The object's decoded mask, or why it cannot be inpainted."""
+    if not obj.get("mask"):
+        return None, "the object has no mask (run the segment stage before inpaint)"
+    try:
+        mask = decode_rle(obj["mask"])
+    except Exception as error:  # pycocotools raises several types on malformed RLE; any of them means unusable
+        return None, f"the object's mask cannot be decoded ({type(error).__name__}: {error})"
+    if mask.shape != shape:
+        return None, f"the object's mask is {mask.shape[1]}x{mask.shape[0]}, the image {shape[1]}x{shape[0]}"
+    if not mask.any():
+        return None, "the object's mask is empty after decoding"
+    return mask, None
+
+
+@register_stage
+class OpenCVInpaint(Inpaint):
+    """Inpaint with OpenCV (Telea or Navier-Stokes): no weights, fast, smooth fills."""
+
+    backend = "opencv"
+    Params = OpenCVParams
+
+
+@register_stage
+class LamaInpaint(Inpaint):
+    """Inpaint with LaMa big-lama (TorchScript file): the paper's main inpainter."""
+
+    backend = "lama"
+    Params = LamaParams
+
+
+@register_stage
+class SDInpaint(Inpaint):
+    """Inpaint with a Stable Diffusion inpainting pipeline (diffusers), seeded per sample."""
+
+    backend = "sd"
+    Params = SDParams
+
+
+@register_stage
+class MixtureInpaint(Inpaint):
+    """Per sample, one of several backends, picked by weight from the sample key and the recipe seed
+    (the paper: lama 0.6, sd 0.4); the one used is in meta["extra"]["inpaint_backend"]."""
+
+    backend = "mixture"
+    Params = MixtureParams
+
+    def __init__(self, params, recipe):
+        super().__init__(params, recipe)
+        weights = np.array([choice.weight for choice in params.choices])
+        self._cumulative = np.cumsum(weights / weights.sum())
+
+    def _options(self) -> list[Params]:
+        return list(self.params.choices)
+
+    def choose(self, key: str) -> int:
+        uniform = derive_seed(self.recipe.seed, "inpaint-mixture", key) / 2**63
+        return min(int(np.searchsorted(self._cumulative, uniform, side="right")), len(self._cumulative) - 1)
+
+    def _backend_record(self, choice: int) -> dict:
+        return {"inpaint_backend": self.params.choices[choice].backend, "inpaint_choice": choice}

@@ -1,0 +1,276 @@
+"""`segment`: a mask for every detected object, which becomes the Semantic Placement target.
+
+Backends: `sam` (Segment Anything from transformers, prompted with each box's centre point and
+optionally the box; of its 3 masks the one with the best predicted IoU is kept) and `coco` (no
+weights: the source's ground-truth masks). Then, as in the paper's code, each mask is dilated
+(15x15) so inpainting also covers the object's edge, and objects whose mask covers more than 10%
+of the image are dropped; an image with no object left is rejected. (The paper's final 8% limit
+per sample is the `object_area` stage.)
+
+The paper's code took SAM's best-scored mask only for some categories (books, laptops, ...) and
+the first mask for the rest; here every category gets the best-scored one, as its text says."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, Literal
+
+import cv2
+import numpy as np
+from pydantic import Field
+
+from spfactory.build import boxes
+from spfactory.build.detect import GROUND_TRUTH_MODEL, image_problem
+from spfactory.build.models import Device, check_device, check_model, load_model, load_pretrained, uses_gpu
+from spfactory.core.engine import Resources, Stage, Task
+from spfactory.core.masks import decode_rle, encode_rle
+from spfactory.core.recipe import Params
+from spfactory.core.registry import register_stage
+from spfactory.core.sample import Reject, Sample
+
+# A mask (HxW bool, the image's size), or the reason an object has none.
+MaskOrReason = np.ndarray | str
+
+NO_MASK = "no mask"
+INSIDE = 0.9  # a ground-truth box lies inside an object's box when this share of it does
+
+
+class MaskParams(Params):
+    dilation: int = Field(
+        15, ge=0, description="grow each mask with a dilation x dilation square (0: not at all; the paper's code: 15)"
+    )
+    max_fraction: float = Field(
+        0.10,
+        gt=0,
+        le=1,
+        description="drop objects whose dilated mask covers more of the image (the paper's code: 0.10)",
+    )
+
+
+def dilate(mask: np.ndarray, size: int) -> np.ndarray:
+    """`mask` grown by a size x size square of ones (size 0 or 1: unchanged)."""
+    if size <= 1:
+        return mask.astype(bool)
+    return cv2.dilate(mask.astype(np.uint8), np.ones((size, size), np.uint8)).astype(bool)
+
+
+def finish(sample: Sample, masks: Sequence[MaskOrReason], params: MaskParams) -> Sample | Reject:
+    """Dilate each object's mask, drop objects with no mask or a too large one, store the rest
+    as COCO RLE in object["mask"]; reject the sample when no object is left."""
+    kept, dropped = [], []
+    for obj, mask in zip(sample.meta["objects"], masks):
+        reason = mask if isinstance(mask, str) else None
+        if reason is None and not mask.any():
+            reason = NO_MASK
+        if reason is None:
+            mask = dilate(mask, params.dilation)
+            fraction = float(mask.mean())
+            if fraction > params.max_fraction:
+                reason = f"mask covers {fraction:.1%} of the image, more than {params.max_fraction:.0%}"
+        if reason is None:
+            kept.append({**obj, "mask": encode_rle(mask)})
+        else:
+            dropped.append({"category": obj["category"], "bbox": obj["bbox"], "reason": reason})
+    if not kept:
+        return Reject(sample.key, _none_left(dropped, params.max_fraction), {"dropped": dropped})
+    sample.meta["objects"] = kept
+    if dropped:
+        sample.meta.setdefault("extra", {})["segment_dropped"] = dropped
+    return sample
+
+
+def _none_left(dropped: list[dict], max_fraction: float) -> str:
+    too_large = sum(d["reason"].startswith("mask covers") for d in dropped)
+    if too_large == len(dropped):
+        return f"every object mask covers more than {max_fraction:.0%} of the image"
+    if too_large == 0:
+        reasons = sorted({d["reason"] for d in dropped})
+        return NO_MASK if reasons == [NO_MASK] else f"{NO_MASK}: {'; '.join(reasons)}"
+    return (
+        f"no object left: {len(dropped) - too_large} without a mask, "
+        f"{too_large} with a mask covering more than {max_fraction:.0%} of the image"
+    )
+
+
+def objects_problem(sample: Sample) -> str | None:
+    if not sample.meta.get("objects"):
+        return "no objects to segment (the detect stage runs before segment)"
+    return None
+
+
+# --- SAM ------------------------------------------------------------------------------------
+
+
+def sam_prompts(
+    object_boxes: Sequence[boxes.Box], original: tuple[int, int], resized: tuple[int, int], with_box: bool
+) -> dict:
+    """SAM's prompt tensors for one image: each box's centre point (label 1 = on the object), and
+    the box itself when `with_box`, in the coordinates of the resized image the model sees.
+    `original` and `resized` are (height, width)."""
+    import torch
+
+    sx, sy = resized[1] / original[1], resized[0] / original[0]
+    scaled = [boxes.scale(box, sx, sy) for box in object_boxes]
+    prompts = {
+        "input_points": torch.tensor([[[boxes.centre(box)] for box in scaled]], dtype=torch.float32),
+        "input_labels": torch.ones((1, len(scaled), 1), dtype=torch.int64),
+    }
+    if with_box:
+        prompts["input_boxes"] = torch.tensor([scaled], dtype=torch.float32)
+    return prompts
+
+
+def best_masks(pred_masks: Any, iou_scores: Any) -> Any:
+    """(objects, 3, h, w) mask logits and (objects, 3) predicted IoUs -> (objects, h, w): for each
+    object, the mask SAM rates best."""
+    import torch
+
+    best = iou_scores.argmax(dim=1)
+    return pred_masks[torch.arange(pred_masks.shape[0]), best]
+
+
+class SamSegmenter:
+    """A loaded SAM: the image encoder runs once per batch, the mask decoder once per image."""
+
+    def __init__(self, model: str, device: Device):
+        from transformers import SamModel
+        from transformers.models.sam.image_processing_pil_sam import SamImageProcessorPil
+
+        self.net = load_model(SamModel, model, device)
+        self.processor = load_pretrained(SamImageProcessorPil, model)
+
+    def segment(
+        self, images: list[np.ndarray], object_boxes: list[list[boxes.Box]], with_box: bool
+    ) -> list[np.ndarray]:
+        """Each image's masks, (objects, height, width) bool at the image's own size."""
+        import torch
+
+        device = self.net.device
+        encoded = self.processor(images=images, return_tensors="pt", input_data_format="channels_last")
+        masks = []
+        with torch.inference_mode():
+            embeddings = self.net.get_image_embeddings(encoded["pixel_values"].to(device))
+            for i, image_boxes in enumerate(object_boxes):
+                original = tuple(encoded["original_sizes"][i].tolist())
+                resized = tuple(encoded["reshaped_input_sizes"][i].tolist())
+                prompts = {k: v.to(device) for k, v in sam_prompts(image_boxes, original, resized, with_box).items()}
+                out = self.net(image_embeddings=embeddings[i : i + 1], multimask_output=True, **prompts)
+                masks.append(self.to_image_size(best_masks(out.pred_masks[0], out.iou_scores[0]), original, resized))
+        return masks
+
+    def to_image_size(self, low_res: Any, original: tuple[int, int], resized: tuple[int, int]) -> np.ndarray:
+        """(objects, h, w) mask logits over the padded model input -> (objects, height, width) bool
+        masks of the image: the padding is cut off, then the rest is scaled to the image's size."""
+        full = self.processor.post_process_masks([low_res[:, None].float()], [original], [resized])[0]
+        return full[:, 0].cpu().numpy()
+
+
+class SamParams(MaskParams):
+    model: str = Field("facebook/sam-vit-huge", description="a folder written by save_pretrained, or a hub id")
+    prompt: Literal["point", "point+box"] = Field(
+        "point", description="prompt SAM with the box centre (the paper) or the centre and the box"
+    )
+    batch_size: int = Field(4, ge=1, description="images per forward pass of the image encoder")
+    device: Device = Field("auto", description="auto (CUDA when available), cpu or cuda")
+
+
+@register_stage
+class SegmentSam(Stage):
+    """Masks from Segment Anything (transformers), prompted with each box's centre point."""
+
+    name = "segment"
+    backend = "sam"
+    Params = SamParams
+
+    def __init__(self, params, recipe):
+        super().__init__(params, recipe)
+        self.resources = Resources(gpus=1 if uses_gpu(params.device) else 0, batch_size=params.batch_size)
+        self._segmenter: SamSegmenter | None = None
+
+    def check(self) -> None:
+        what = f"stage {self.name} (backend {self.backend})"
+        check_device(self.params.device, what)
+        check_model(self.params.model, ("sam",), what)
+
+    def setup(self) -> None:
+        self._segmenter = SamSegmenter(self.params.model, self.params.device)
+
+    def provenance(self) -> dict:
+        return {**super().provenance(), "model": self.params.model}
+
+    def process(self, batch: list[Sample], task: Task):
+        ready = []
+        for sample in batch:
+            problem = image_problem(sample.files.get("orig.jpg"), "orig.jpg") or objects_problem(sample)
+            if problem:
+                yield Reject(sample.key, problem)
+            else:
+                ready.append(sample)
+        if ready:
+            images = [s.files["orig.jpg"] for s in ready]
+            object_boxes = [[o["bbox"] for o in s.meta["objects"]] for s in ready]
+            masks = self._segmenter.segment(images, object_boxes, self.params.prompt == "point+box")
+            for sample, sample_masks in zip(ready, masks):
+                yield finish(sample, list(sample_masks), self.params)
+
+
+# --- ground truth ---------------------------------------------------------------------------
+
+
+class CocoSegmentParams(MaskParams):
+    match_iou: float = Field(
+        0.5,
+        gt=0,
+        le=1,
+        description="a ground-truth mask of the object's category belongs to it when their boxes overlap with "
+        "at least this IoU, or when its box lies inside the object's (a merged cluster of books)",
+    )
+
+
+def ground_truth_mask(obj: dict, truth: list[dict], size: tuple[int, int], match_iou: float) -> MaskOrReason:
+    """The union of the ground-truth masks that belong to `obj` (see match_iou), or why there is none.
+    `size` is the image's (height, width)."""
+    matching = [
+        gt
+        for gt in truth
+        if gt["category"] == obj["category"]
+        and (
+            boxes.iou(gt["bbox"], obj["bbox"]) >= match_iou or boxes.covered_fraction(gt["bbox"], obj["bbox"]) >= INSIDE
+        )
+    ]
+    if not matching:
+        return "no ground-truth object matches its box"
+    with_mask = [gt["mask"] for gt in matching if gt.get("mask")]
+    if not with_mask:
+        return "its ground truth has no mask"
+    union = np.zeros(size, bool)
+    for rle in with_mask:
+        if tuple(rle["size"]) != size:
+            return f"ground-truth mask of size {list(rle['size'])} does not match the image ({size[0]}x{size[1]})"
+        union |= decode_rle(rle)
+    return union
+
+
+@register_stage
+class SegmentCoco(Stage):
+    """The source's ground-truth masks (meta["extra"]["ground_truth"]), matched to objects by box."""
+
+    name = "segment"
+    backend = "coco"
+    Params = CocoSegmentParams
+
+    def provenance(self) -> dict:
+        return {**super().provenance(), "model": GROUND_TRUTH_MODEL}
+
+    def process(self, batch: list[Sample], task: Task):
+        for sample in batch:
+            yield self.segment(sample)
+
+    def segment(self, sample: Sample) -> Sample | Reject:
+        truth = sample.meta.get("extra", {}).get("ground_truth")
+        problem = objects_problem(sample) or (None if truth is not None else "no meta['extra']['ground_truth']")
+        if problem:
+            return Reject(sample.key, problem)
+        size = (sample.meta["height"], sample.meta["width"])
+        masks = [ground_truth_mask(obj, truth, size, self.params.match_iou) for obj in sample.meta["objects"]]
+        return finish(sample, masks, self.params)
