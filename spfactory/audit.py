@@ -30,6 +30,7 @@ from spfactory.core.sample import Reject, Sample
 from spfactory.show import overlay_target
 
 MATCH_IOU = 0.5
+EXAMPLE_STRIDE = 7  # examples from every 7th inpainted sample: neighbours are views of one object
 
 
 def match(predicted: list[dict], truth: list[dict], min_iou: float = MATCH_IOU) -> list[tuple[int, int]]:
@@ -104,7 +105,11 @@ class Audit:
 
         return {
             "errors": self.errors,
-            "detect": {**d, "precision": _ratio(d["true_positive"], found), "recall": _ratio(d["true_positive"], present)},
+            "detect": {
+                **d,
+                "precision": _ratio(d["true_positive"], found),
+                "recall": _ratio(d["true_positive"], present),
+            },
             "segment": {
                 "objects": len(self.masks),
                 "mean_iou": round(float(np.mean([m[0] for m in self.masks])), 3) if self.masks else None,
@@ -214,15 +219,17 @@ def _inpaint_fidelity(sample: Sample, empty: np.ndarray, target_boxes: list, aud
             "ssim_outside": ssim(painted, empty, ~hole),
         }
     )
-    if len(audit.examples) < examples:
+    if len(audit.examples) < examples and len(audit.fidelity) % EXAMPLE_STRIDE == 1:
         original = sample.files["orig.jpg"]
-        difference = np.abs(painted.astype(int) - empty).clip(0, 255).astype(np.uint8) * 3
+        difference = (np.abs(painted.astype(int) - empty) * 3).clip(0, 255).astype(np.uint8)
         audit.examples.append(np.concatenate([original, overlay_target(original, hole), painted, empty, difference], 1))
 
 
 def _verify_accuracy(stage, task, sample: Sample, empty: np.ndarray, audit: Audit) -> None:
     """The verifier should find the object on the original picture and not on the true empty one."""
-    on_original = Sample(sample.key, json.loads(json.dumps(sample.meta)), {**sample.files, "jpg": sample.files["orig.jpg"]})
+    on_original = Sample(
+        sample.key, json.loads(json.dumps(sample.meta)), {**sample.files, "jpg": sample.files["orig.jpg"]}
+    )
     on_empty = Sample(sample.key, json.loads(json.dumps(sample.meta)), {**sample.files, "jpg": empty})
     audit.verify["checked"] += 1
     audit.verify["found_on_original"] += isinstance(next(iter(stage.process([on_original], task))), Reject)
@@ -233,10 +240,22 @@ def _write_report(folder: Path, report: dict, examples: list[np.ndarray]) -> Non
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "audit.json").write_text(json.dumps(report, indent=1) + "\n")
     rows = [
-        ("detection precision / recall (IoU >= 0.5)", f"{report['detect']['precision']} / {report['detect']['recall']}"),
-        ("mask IoU / coverage of the object", f"{report['segment']['mean_iou']} / {report['segment']['mean_coverage']}"),
-        ("inpainting PSNR inside / outside the hole (dB)", f"{report['inpaint']['psnr_inside']} / {report['inpaint']['psnr_outside']}"),
-        ("inpainting SSIM inside / outside the hole", f"{report['inpaint']['ssim_inside']} / {report['inpaint']['ssim_outside']}"),
+        (
+            "detection precision / recall (IoU >= 0.5)",
+            f"{report['detect']['precision']} / {report['detect']['recall']}",
+        ),
+        (
+            "mask IoU / coverage of the object",
+            f"{report['segment']['mean_iou']} / {report['segment']['mean_coverage']}",
+        ),
+        (
+            "inpainting PSNR inside / outside the hole (dB)",
+            f"{report['inpaint']['psnr_inside']} / {report['inpaint']['psnr_outside']}",
+        ),
+        (
+            "inpainting SSIM inside / outside the hole",
+            f"{report['inpaint']['ssim_inside']} / {report['inpaint']['ssim_outside']}",
+        ),
     ]
     if report["verify"]:
         rows.append(("verification accuracy (original: found, empty: not found)", str(report["verify"]["accuracy"])))

@@ -13,7 +13,8 @@ from spfactory.core.recipe import RecipeError, load_recipe
 from spfactory.core.registry import UnknownComponent, lookup
 
 app = typer.Typer(
-    help="spfactory: Semantic Placement datasets (real images and SAPIEN renders), models and evaluation.",
+    help="spfactory: Semantic Placement datasets: paired views rendered in SAPIEN (render-sim) and "
+    "real images with objects detected, segmented and inpainted away (build).",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
@@ -67,11 +68,17 @@ def _run(
         stats = run_recipe(recipe, overwrite=overwrite, progress=True)
     except _user_errors() as error:
         _fail(str(error))
+    except OSError as error:  # an output folder we cannot write, a full disk
+        _fail(
+            f"cannot write the output: {error.strerror}: {error.filename} (choose another `output`, or fix its permissions)"
+        )
     out = Path(recipe.output)
+    already = " (all tasks were already complete)" if stats["tasks"]["ran"] == 0 else ""
     typer.echo(
-        f"{stats['samples']} samples in {out / 'shards'} ({stats['rejected']} rejected: {out / 'rejects.jsonl'}); "
-        f"look at them with: spfactory show {out}"
+        f"{stats['samples']} samples in {out / 'shards'}{already}; {stats['rejected']} rejected: {out / 'rejects.jsonl'}"
     )
+    if stats["samples"]:
+        typer.echo(f"look at them with: spfactory show {out}")
 
 
 @app.command("render-sim")
@@ -120,7 +127,7 @@ def schema(
 def show(
     output: Annotated[Path, typer.Argument(help="a run's output folder (the recipe's `output`)", show_default=False)],
     split: Annotated[str | None, typer.Option(help="only this split (train, val); default all")] = None,
-    count: Annotated[int, typer.Option(help="how many samples to show")] = 24,
+    count: Annotated[int, typer.Option(min=1, help="how many samples to show")] = 24,
     seed: Annotated[int, typer.Option(help="which samples: a random pick with this seed")] = 0,
 ) -> None:
     """Make a gallery of samples with their target and receptacle masks overlaid (PNG + HTML)."""
@@ -130,6 +137,8 @@ def show(
         sheet, page = make_gallery(output, split=split, count=count, seed=seed)
     except FileNotFoundError as error:
         _fail(str(error))
+    except OSError as error:
+        _fail(f"cannot write the gallery: {error.strerror}: {error.filename}")
     typer.echo(f"contact sheet: {sheet}\nHTML gallery:  {page}")
 
 
@@ -154,9 +163,7 @@ def export_coco_command(
 def audit(
     recipe: RecipeArg,
     set_: SetOption = None,
-    report: Annotated[Path, typer.Option(help="folder for audit.md, audit.json and examples.png")] = Path(
-        "out/audit"
-    ),
+    report: Annotated[Path, typer.Option(help="folder for audit.md, audit.json and examples.png")] = Path("out/audit"),
     limit: Annotated[int | None, typer.Option(help="audit at most this many images")] = None,
 ) -> None:
     """Measure the real-image pipeline on sim renders whose empty scenes are known: detection

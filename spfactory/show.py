@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import html
 import random
+import shutil
 from pathlib import Path
 
 import cv2
@@ -13,6 +14,7 @@ from spfactory.data import SPDataset
 
 TARGET_COLOUR = np.array([255, 40, 40])  # red: where the object was (the SP target)
 TILE_HEIGHT = 160
+SHEET_MAX = 48
 
 
 def _palette(n: int) -> np.ndarray:
@@ -48,11 +50,13 @@ def overlay_receptacles(image: np.ndarray, ids: np.ndarray, surface: np.ndarray 
 
 
 def sample_tile(sample: dict) -> np.ndarray:
-    """[with object | input + SP target | receptacles + upward surfaces], with a caption."""
+    """[with object | input + SP target | receptacles + upward surfaces (or the bare input)], captioned."""
     panels = [sample["image_with_object"] if sample["image_with_object"] is not None else sample["image"]]
     panels.append(overlay_target(sample["image"], sample["target"]))
     if sample["receptacle_ids"] is not None:
         panels.append(overlay_receptacles(sample["image"], sample["receptacle_ids"], sample["surface"]))
+    else:  # no receptacle labels (real images): show the input itself, e.g. to judge inpainting
+        panels.append(sample["image"])
     scale = TILE_HEIGHT / sample["image"].shape[0]
     panels = [cv2.resize(p, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) for p in panels]
     strip = np.concatenate(panels, 1)
@@ -81,7 +85,8 @@ def make_gallery(output: str | Path, split: str | None = None, count: int = 24, 
     if not samples:
         raise FileNotFoundError(f"{output} has no samples to show")
     folder = output / "gallery"
-    (folder / "tiles").mkdir(parents=True, exist_ok=True)
+    shutil.rmtree(folder / "tiles", ignore_errors=True)  # no stale tiles of an earlier gallery
+    (folder / "tiles").mkdir(parents=True)
     tiles = [sample_tile(s) for s in samples]
     rows = []
     for sample, tile in zip(samples, tiles):
@@ -90,7 +95,8 @@ def make_gallery(output: str | Path, split: str | None = None, count: int = 24, 
         rows.append((sample, name))
     columns = 2 if tiles[0].shape[1] > 400 else 4
     width = max(t.shape[1] for t in tiles)
-    padded = [np.pad(t, ((0, 4), (0, width - t.shape[1] + 4), (0, 0))) for t in tiles]
+    # the sheet shows the first SHEET_MAX samples (a picture stays viewable); the page shows all
+    padded = [np.pad(t, ((0, 4), (0, width - t.shape[1] + 4), (0, 0))) for t in tiles[:SHEET_MAX]]
     padded += [np.zeros_like(padded[0])] * (-len(padded) % columns)
     sheet = np.concatenate([np.concatenate(padded[i : i + columns], 1) for i in range(0, len(padded), columns)], 0)
     sheet_path = folder / "sheet.png"

@@ -37,3 +37,24 @@ def synthetic_run(tmp_path_factory) -> Path:
     output = tmp_path_factory.mktemp("synthetic") / "run"
     run_recipe(synthetic_recipe(output), progress=False)
     return output
+
+
+def sim_recipe(output: Path) -> dict:
+    """A small render-sim recipe: 2 rooms (1 val), 4 objects each, 160x120, a coarse polar grid."""
+    return {
+        "name": "sim-test",
+        "seed": 11,
+        "output": str(output),
+        "categories": ["cushion", "vase", "laptop", "toaster", "trash can", "table lamp"],
+        "shards": {"max_samples": 40},
+        "source": {"kind": "sim_rooms", "scenes": 2, "val_scenes": 1, "objects_per_scene": 4},
+        "stages": [{"stage": "render_polar", "width": 160, "height": 120, "radii": [0.5, 1.0], "theta_step_deg": 30}],
+    }
+
+
+@pytest.fixture(scope="session")
+def sim_run(tmp_path_factory) -> Path:
+    """The output folder of one finished small render-sim run."""
+    output = tmp_path_factory.mktemp("sim") / "run"
+    run_recipe(validate_recipe(sim_recipe(output)), progress=False)
+    return output

@@ -31,7 +31,7 @@ def test_a_run_writes_shards_manifest_stats_and_rejects(synthetic_run):
     m = manifest(synthetic_run)
     stats = json.loads((synthetic_run / "stats.json").read_text())
     rejects = [json.loads(line) for line in (synthetic_run / "rejects.jsonl").read_text().splitlines()]
-    assert m["complete"] and stats["tasks"] == {"planned": 4, "finished": 4}
+    assert m["complete"] and stats["tasks"] == {"planned": 4, "finished": 4, "ran": 4}
     # nothing disappears: every picture is either a sample or a reject
     assert stats["samples"] + stats["rejected"] == 60 == stats["stages"]["source"]["items_out"]
     assert len(rejects) == stats["rejected"] > 0
@@ -68,7 +68,8 @@ def test_rerun_keeps_finished_shards_and_redoes_missing_ones(synthetic_run, tmp_
     (kept, *_), (_, victim, *_) = by_task["train-000000"], by_task["train-000001"]
     victim.unlink()
     kept_mtime = kept.stat().st_mtime_ns
-    run_recipe(recipe, progress=False)
+    stats = run_recipe(recipe, progress=False)
+    assert stats["tasks"]["ran"] == 1
     assert victim.exists() and kept.stat().st_mtime_ns == kept_mtime
     assert manifest(output)["shards"] == first["shards"]
 

@@ -22,4 +22,4 @@ def test_ray_executor_writes_the_same_shards_as_the_local_one(local_ray, synthet
     local = json.loads((synthetic_run / "manifest.json").read_text())
     assert ours["shards"] == local["shards"]  # same keys, same bytes: checksums included
     assert (output / "rejects.jsonl").read_text() == (synthetic_run / "rejects.jsonl").read_text()
-    assert stats["tasks"] == {"planned": 4, "finished": 4}
+    assert stats["tasks"] == {"planned": 4, "finished": 4, "ran": 4}

@@ -95,10 +95,26 @@ def test_set_overrides_by_path_stage_name_and_index(tmp_path):
     assert (recipe.seed, recipe.stages[0].size, recipe.stages[1].max_fraction) == (3, 32, 0.5)
     assert recipe.executor.workers == 2
     raw = json.loads(json.dumps(SYNTHETIC_RECIPE))
-    with pytest.raises(RecipeError, match="no single list item named 'nope'"):
+    with pytest.raises(RecipeError, match="no stage named 'nope'; the recipe's stages: draw_tabletop, object_area"):
         apply_override(raw, "stages.nope.size=3")
     with pytest.raises(RecipeError, match="expected KEY.PATH=VALUE"):
         apply_override(raw, "seed")
+    with pytest.raises(RecipeError, match="index 5 is out of range: the list has 2 items"):
+        apply_override(raw, "stages.5.size=3")
+
+
+def test_a_folder_instead_of_a_recipe(tmp_path):
+    with pytest.raises(RecipeError, match="is a folder; give a recipe file"):
+        load_recipe(tmp_path)
+
+
+def test_own_validator_messages_are_plain(tmp_path):
+    raw = {**SYNTHETIC_RECIPE}
+    raw = json.loads(json.dumps(raw))
+    raw["source"] = {"kind": "sim_rooms", "scenes": 2, "val_scenes": 2}
+    message = error_of(tmp_path, raw)
+    assert "source: val_scenes (2) must be smaller than scenes (2)" in message
+    assert "value error" not in message.lower() and "got {" not in message
 
 
 def test_cli_invalid_recipe_exits_2_with_one_message_and_no_traceback(tmp_path):

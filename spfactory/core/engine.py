@@ -300,7 +300,7 @@ def finished_results(output: Path, tasks: list[Task], current_hash: str) -> dict
     return done
 
 
-def finalize(output: Path, pipeline: Pipeline, tasks: list[Task], results: dict[str, TaskResult]) -> dict:
+def finalize(output: Path, pipeline: Pipeline, tasks: list[Task], results: dict[str, TaskResult], ran: int) -> dict:
     """Write rejects.jsonl, stats.json and manifest.json from the task markers, in plan order."""
     ordered = [results[t.id] for t in tasks if t.id in results]
     with open(output / "rejects.jsonl.tmp", "w") as f:
@@ -316,7 +316,7 @@ def finalize(output: Path, pipeline: Pipeline, tasks: list[Task], results: dict[
             for key, value in numbers.items():
                 into[key] += value
     stats = {
-        "tasks": {"planned": len(tasks), "finished": len(ordered)},
+        "tasks": {"planned": len(tasks), "finished": len(ordered), "ran": ran},
         "samples": sum(r.samples for r in ordered),
         "rejected": sum(len(r.rejects) for r in ordered),
         "stages": totals,
@@ -369,7 +369,7 @@ def run_recipe(recipe, overwrite: bool = False, progress: bool = True) -> dict:
     executor = executor_for(recipe.executor)
     for result in executor.run(recipe, pending, output, progress=progress, skipped=len(results)):
         results[result.task] = result
-    return finalize(output, pipeline, tasks, results)
+    return finalize(output, pipeline, tasks, results, ran=len(pending))
 
 
 def recipe_from_json(data: dict):

@@ -6,7 +6,10 @@ stages never know which executor runs them."""
 from __future__ import annotations
 
 import multiprocessing
+import os
 import queue
+import threading
+import time
 from collections.abc import Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict
@@ -83,6 +86,14 @@ def _init_worker(recipe_json: dict, ticks) -> None:
     global _worker_pipeline, _worker_ticks
     _worker_pipeline = Pipeline(recipe_from_json(recipe_json))
     _worker_ticks = ticks
+    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
+
+
+def _exit_with_parent(parent: int) -> None:
+    """A killed run must not leave its workers computing on: leave when the parent is gone."""
+    while os.getppid() == parent:
+        time.sleep(1)
+    os._exit(1)
 
 
 def _run_in_worker(task: dict, output: str) -> dict:

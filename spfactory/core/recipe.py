@@ -112,19 +112,29 @@ def apply_override(raw: dict, assignment: str) -> None:
 
 def _list_index(items: list, key: str, path: str) -> int:
     if key.lstrip("-").isdigit():
+        if not -len(items) <= int(key) < len(items):
+            raise RecipeError(f"--set {path}: index {key} is out of range: the list has {len(items)} items")
         return int(key)
-    named = [i for i, item in enumerate(items) if isinstance(item, dict) and item.get("stage") == key]
-    if len(named) != 1:
-        raise RecipeError(f"--set {path}: no single list item named {key!r}; use its index")
+    names = [item.get("stage") if isinstance(item, dict) else None for item in items]
+    named = [i for i, name in enumerate(names) if name == key]
+    if not named:
+        raise RecipeError(f"--set {path}: no stage named {key!r}; the recipe's stages: {', '.join(map(str, names))}")
+    if len(named) > 1:
+        raise RecipeError(f"--set {path}: {len(named)} stages are named {key!r}; use the index of the one you mean")
     return named[0]
 
 
 def load_recipe(path: str | Path, overrides: tuple[str, ...] | list[str] = ()):
     path = Path(path)
     try:
-        raw = yaml.safe_load(path.read_text())
+        with open(path) as stream:  # from a stream, YAML errors name the file
+            raw = yaml.safe_load(stream)
     except FileNotFoundError:
         raise RecipeError(f"{path}: no such recipe file") from None
+    except IsADirectoryError:
+        raise RecipeError(f"{path} is a folder; give a recipe file, e.g. recipes/sim-demo.yaml") from None
+    except OSError as error:
+        raise RecipeError(f"{path}: cannot read the recipe: {error.strerror}") from None
     except yaml.YAMLError as error:
         raise RecipeError(f"{path}: not valid YAML: {error}") from None
     if not isinstance(raw, dict):
@@ -163,7 +173,9 @@ def _describe(origin: str, error: dict, raw: dict) -> str:
     if kind == "missing":
         return f"{where}: missing required key"
     if kind == "extra_forbidden":
-        return f"{where}: unknown key (check its spelling; the README lists the valid keys)"
+        return f"{where}: unknown key (check its spelling; schemas/recipe.schema.json lists the valid keys)"
+    if kind == "value_error":  # our own validators: their message says it all
+        return f"{where}: {error['msg'].removeprefix('Value error, ')}"
     return f"{where}: {error['msg'].lower()}, got {error.get('input')!r}"
 
 

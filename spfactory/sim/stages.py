@@ -11,7 +11,7 @@ from pydantic import Field, model_validator
 
 from spfactory.core.engine import Source, Stage, Task
 from spfactory.core.masks import encode_rle, mask_bbox
-from spfactory.core.recipe import Params
+from spfactory.core.recipe import Params, RecipeError
 from spfactory.core.registry import register_source, register_stage
 from spfactory.core.sample import Reject, Sample
 from spfactory.sim.catalog import FLOOR, OBJECT_CATEGORIES
@@ -56,7 +56,10 @@ class Rooms(Source):
         p = self.params
         unknown = sorted(set(self.recipe.categories) - set(OBJECT_CATEGORIES))
         if unknown:
-            raise ValueError(f"the simulator has no object category {unknown}; it has {sorted(OBJECT_CATEGORIES)}")
+            raise RecipeError(
+                f"categories: the simulator has no object category {', '.join(unknown)}; "
+                f"it has: {', '.join(OBJECT_CATEGORIES)}"
+            )
         tasks, counters = [], {"train": 0, "val": 0}
         for index in range(p.scenes):
             scene_id = f"{p.scene_prefix}-{index:04d}"

@@ -38,6 +38,7 @@ class Handler(BaseHTTPRequestHandler):
     def do_GET(self):
         server: Server = self.server
         server.hits[self.path] += 1
+        server.agents[self.path] = self.headers["User-Agent"]
         route = server.routes.get(self.path, Reply(404, b"no such file", "text/plain"))
         reply = route(server.hits[self.path]) if callable(route) else route
         time.sleep(reply.delay_s)
@@ -69,7 +70,7 @@ class Server(ThreadingHTTPServer):
 
     def __init__(self, routes: dict):
         super().__init__(("127.0.0.1", 0), Handler)
-        self.routes, self.hits = routes, Counter()
+        self.routes, self.hits, self.agents = routes, Counter(), {}
 
     def url(self, path: str) -> str:
         return f"http://127.0.0.1:{self.server_address[1]}{path}"
@@ -177,6 +178,7 @@ def test_download_through_the_engine(server, images, tmp_path):
     assert near(good["pixels"][10, 3], RED) and near(good["pixels"][10, 28], BLUE)
 
     assert samples[url("/redirect")]["meta"]["extra"]["download"]["final_url"] == url("/good.jpg")
+    assert server.agents["/good.jpg"].startswith("spfactory/")
 
     rotated = samples[url("/exif.jpg")]  # stored 40x20 left red / right blue; viewed 20x40, red on top
     assert rotated["meta"]["extra"]["original_size"] == [20, 40]

@@ -19,27 +19,9 @@ from spfactory.core.recipe import validate_recipe
 from spfactory.data import SPDataset, shard_paths
 from spfactory.sim.catalog import FLOOR, VALID_RECEPTACLES
 from spfactory.sim.stages import scene_for
+from tests.conftest import sim_recipe
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def sim_recipe(output: Path) -> dict:
-    return {
-        "name": "sim-test",
-        "seed": 11,
-        "output": str(output),
-        "categories": ["cushion", "vase", "laptop", "toaster", "trash can", "table lamp"],
-        "shards": {"max_samples": 40},
-        "source": {"kind": "sim_rooms", "scenes": 2, "val_scenes": 1, "objects_per_scene": 4},
-        "stages": [{"stage": "render_polar", "width": 160, "height": 120, "radii": [0.5, 1.0], "theta_step_deg": 30}],
-    }
-
-
-@pytest.fixture(scope="session")
-def sim_run(tmp_path_factory) -> Path:
-    output = tmp_path_factory.mktemp("sim") / "run"
-    run_recipe(validate_recipe(sim_recipe(output)), progress=False)
-    return output
 
 
 @pytest.fixture(scope="session")
