@@ -14,9 +14,14 @@ $(STAMP):
 	@scripts/setup.sh $(PYTHON) $(VENV)
 	@rm -f $(VENV)/.installed-* && touch $@
 
+# render-sim, then the real-image pipeline (weight-free backends) on its renders, then its audit
 demo: setup
 	$(BIN)/spfactory render-sim recipes/sim-demo.yaml
 	$(BIN)/spfactory show out/sim-demo
+	$(BIN)/spfactory export-coco out/sim-demo out/sim-demo-coco
+	$(BIN)/spfactory build recipes/demo-build.yaml
+	$(BIN)/spfactory show out/demo-build
+	$(BIN)/spfactory audit recipes/demo-build.yaml --limit 100 --report out/demo-build-audit
 
 test: setup
 	$(BIN)/python -m pytest -q

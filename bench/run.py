@@ -12,6 +12,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
+import download_bench  # noqa: E402
 import memory_bench  # noqa: E402
 import shards_bench  # noqa: E402
 import sim_bench  # noqa: E402
@@ -19,7 +20,12 @@ import sim_bench  # noqa: E402
 
 def main() -> None:
     results = {}
-    for name, bench in (("shards", shards_bench.run), ("render_sim", sim_bench.run), ("memory", memory_bench.run)):
+    for name, bench in (
+        ("shards", shards_bench.run),
+        ("render_sim", sim_bench.run),
+        ("download", download_bench.run),
+        ("memory", memory_bench.run),
+    ):
         start = time.perf_counter()
         print(f"bench {name} ...", file=sys.stderr, flush=True)
         results[name] = bench()

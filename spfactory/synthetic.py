@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import Field
 
-from spfactory.core.engine import Source, Stage, Task
+from spfactory.core.engine import Source, Stage, Task, chunk_tasks
 from spfactory.core.masks import encode_rle, mask_bbox
 from spfactory.core.recipe import Params
 from spfactory.core.registry import register_source, register_stage
@@ -30,15 +30,7 @@ class SyntheticSource(Source):
 
     def plan(self) -> list[Task]:
         p = self.params
-        ids = list(range(p.samples))
-        chunks = [ids[i : i + p.samples_per_task] for i in range(0, len(ids), p.samples_per_task)]
-        n_val = round(len(chunks) * p.val_fraction)
-        tasks, counters = [], {"train": 0, "val": 0}
-        for i, chunk in enumerate(chunks):
-            split = "val" if i >= len(chunks) - n_val else "train"
-            tasks.append(Task(f"{split}-{counters[split]:06d}", split, chunk))
-            counters[split] += 1
-        return tasks
+        return chunk_tasks(list(range(p.samples)), p.samples_per_task, p.val_fraction)
 
 
 class DrawParams(Params):

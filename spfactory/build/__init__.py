@@ -2,11 +2,11 @@
 
 Data flow (every item is a `spfactory.core.sample.Sample`):
 
-  source      yields one Sample per input image: key = hashed_key(uri), meta = {"source":
-              {"kind", "uri"}, "objects": [], "receptacles": []}; local sources also set
-              files["orig.jpg"] (decoded RGB uint8 array) and meta["width"/"height"]; URL
-              sources leave files empty for the download stage.
-  download    fetches meta["source"]["uri"], fills files["orig.jpg"], width, height.
+  source      yields one Sample per input image, without pixels: key = hashed_key(uri),
+              meta = {"key", "source": {"kind", "uri"}, "objects": [], "receptacles": [], "extra"}.
+  load /      `load` (image_folder, hf_dataset, coco) reads, `download` (laion_parquet) fetches
+  download    the image; both decode it (RGB uint8, EXIF-oriented, optionally shrunk to max_side,
+              ground truth rescaled with it) into files["orig.jpg"], width, height; bad ones are rejected.
   detect      appends meta["objects"]: {"category", "bbox" (xyxy, pixels of orig.jpg),
               "score", "stage": "detect", "model"}; an image with none is rejected.
   segment     adds "mask" (COCO RLE, dilated) to each object; drops objects whose mask is

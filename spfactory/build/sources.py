@@ -31,7 +31,7 @@ from pydantic import Field, model_validator
 from spfactory.build.images import ImageError, ImageParams, decode_image, set_image
 from spfactory.build.vocabulary import PROMPTS
 from spfactory.core import registry
-from spfactory.core.engine import Source, Stage, StageCheckError, Task
+from spfactory.core.engine import Source, Stage, StageCheckError, Task, chunk_tasks
 from spfactory.core.recipe import Params, RecipeError
 from spfactory.core.registry import register_source, register_stage
 from spfactory.core.sample import Reject, Sample, hashed_key
@@ -48,16 +48,7 @@ class SplitParams(Params):
 
 
 def plan_tasks(items: list, params: SplitParams) -> list[Task]:
-    """Cut items into tasks of `items_per_task`; the last `val_fraction` of the tasks form val."""
-    items = items[: params.limit]
-    chunks = [items[i : i + params.items_per_task] for i in range(0, len(items), params.items_per_task)]
-    n_val = round(len(chunks) * params.val_fraction)
-    tasks, counters = [], {"train": 0, "val": 0}
-    for i, chunk in enumerate(chunks):
-        split = "val" if i >= len(chunks) - n_val else "train"
-        tasks.append(Task(f"{split}-{counters[split]:06d}", split, chunk))
-        counters[split] += 1
-    return tasks
+    return chunk_tasks(items[: params.limit], params.items_per_task, params.val_fraction)
 
 
 def new_sample(kind: str, uri: str, **extra: Any) -> Sample:

@@ -94,6 +94,19 @@ class Stage:
         return {"stage": self.name, "backend": self.backend, "params": params}
 
 
+def chunk_tasks(items: list, per_task: int, val_fraction: float) -> list[Task]:
+    """Cut items into tasks of `per_task`; the last `val_fraction` of the tasks form the val split
+    (whole tasks, so a shard never mixes splits)."""
+    chunks = [items[i : i + per_task] for i in range(0, len(items), per_task)]
+    n_val = round(len(chunks) * val_fraction)
+    tasks, counters = [], {"train": 0, "val": 0}
+    for i, chunk in enumerate(chunks):
+        split = "val" if i >= len(chunks) - n_val else "train"
+        tasks.append(Task(f"{split}-{counters[split]:06d}", split, chunk))
+        counters[split] += 1
+    return tasks
+
+
 def derive_seed(seed: int, *parts: object) -> int:
     """A 63-bit seed from the recipe seed and a name (a task id), stable across runs and machines."""
     digest = hashlib.sha256(json.dumps([seed, *map(str, parts)]).encode()).digest()
