@@ -89,3 +89,22 @@ def test_hugging_face_datasets_reads_the_shards(synthetic_run):
     assert np.asarray(row["jpg"]).shape == (64, 64, 3)
     assert row["json"]["objects"][0]["category"] in {"vase", "book", "laptop"}
     assert sorted(table["__key__"]) == sorted(s["key"] for s in SPDataset(synthetic_run, split="train"))
+
+
+def test_collate_keeps_mixed_or_missing_values_as_lists():
+    a = {"image": torch.zeros(3, 4, 4), "depth": torch.zeros(1, 4, 4)}
+    b = {"image": torch.ones(3, 4, 4), "depth": None}
+    batch = collate([a, b])
+    assert batch["image"].shape == (2, 3, 4, 4)
+    assert batch["depth"][1] is None and isinstance(batch["depth"], list)
+
+
+def test_rank_and_world_size_are_checked(synthetic_run):
+    import pytest
+
+    with pytest.raises(ValueError, match="give both rank and world_size"):
+        SPDataset(synthetic_run, split=None, rank=1)
+    with pytest.raises(ValueError, match=r"rank must be in \[0, world_size\)"):
+        SPDataset(synthetic_run, split=None, rank=3, world_size=2)
+    with pytest.warns(UserWarning, match="some ranks read nothing"):
+        SPDataset(synthetic_run, split=None, rank=0, world_size=50)

@@ -1,3 +1,4 @@
+import fcntl
 import json
 import os
 import signal
@@ -10,8 +11,9 @@ import numpy as np
 import pytest
 import yaml
 
-from spfactory.core.engine import OutputConflict, derive_seed, run_recipe
-from spfactory.core.masks import decode_rle
+from spfactory.core import registry
+from spfactory.core.engine import OutputConflict, Stage, derive_seed, run_recipe
+from spfactory.core.recipe import recipe_model
 from spfactory.data import SPDataset
 from tests.conftest import SYNTHETIC_RECIPE, synthetic_recipe
 
@@ -153,14 +155,87 @@ def test_kill_9_mid_run_then_rerun_gives_exactly_the_uninterrupted_samples(tmp_p
     assert rejects == (tmp_path / "whole" / "rejects.jsonl").read_text()
 
 
-def test_a_stage_error_becomes_a_reject_and_the_run_goes_on(tmp_path):
-    # size 16 makes draw_tabletop fail inside numpy for some pictures (empty ranges)
-    output = tmp_path / "tiny"
-    stats = run_recipe(synthetic_recipe(output, stages=[{"stage": "draw_tabletop", "size": 16}]), progress=False)
+class Faulty(Stage):
+    """Test scaffolding: misbehaves on purpose, by picture id (fails, drops, duplicates, breaks the schema)."""
+
+    name = "faulty_for_test"
+
+    def process(self, batch, task):
+        for sample in batch:
+            picture = int(sample.key.removeprefix("synthetic"))
+            if picture % 10 == 1:
+                raise RuntimeError(f"cannot handle picture {picture}")
+            if picture % 10 == 2:
+                continue  # dropped without a Reject
+            if picture % 10 == 3:
+                yield sample
+                yield sample  # the same key twice
+            elif picture % 10 == 4:
+                del sample.meta["objects"][0]["mask"]  # breaks the sample schema
+                yield sample
+            else:
+                yield sample
+
+
+@pytest.fixture
+def faulty_stage():
+    registry.register_stage(Faulty)
+    recipe_model.cache_clear()
+    yield
+    del registry._registry["stage"]["faulty_for_test"]
+    recipe_model.cache_clear()
+
+
+def test_faulty_stages_become_rejects_with_reasons_and_the_run_goes_on(faulty_stage, tmp_path):
+    output = tmp_path / "faulty"
+    stages = [{"stage": "draw_tabletop", "size": 32}, {"stage": "faulty_for_test"}]
+    stats = run_recipe(synthetic_recipe(output, stages=stages), progress=False)
     rejects = [json.loads(line) for line in (output / "rejects.jsonl").read_text().splitlines()]
-    assert stats["samples"] + stats["rejected"] == 60
-    for reject in rejects:
-        assert reject["stage"] == "draw_tabletop" and reject["reason"].startswith("ValueError")
-    for sample in SPDataset(output, split=None):
-        mask = decode_rle(sample["meta"]["objects"][0]["mask"])
-        assert mask.any()
+    reasons = {int(r["key"].removeprefix("synthetic")): r for r in rejects}
+    assert stats["samples"] + stats["rejected"] == 60 + 6  # pictures x3 give a second copy of a key
+    for picture, reject in reasons.items():
+        expected = {
+            1: ("faulty_for_test", f"RuntimeError: cannot handle picture {picture}"),
+            2: ("faulty_for_test", "dropped without a reason"),
+            3: ("write", f"duplicate key 'synthetic{picture:08d}': a sample with this key was already written"),
+        }.get(picture % 10)
+        if expected:
+            assert (reject["stage"], reject["reason"]) == expected
+        else:
+            assert picture % 10 == 4 and reject["stage"] == "write" and reject["reason"].startswith("invalid sample")
+    assert {p % 10 for p in reasons} == {1, 2, 3, 4}
+    keys = [s["key"] for s in SPDataset(output, split=None)]
+    assert len(keys) == len(set(keys)) == 60 - 6 * 3  # every x1, x2 and x4 is gone; x3 kept once
+
+
+def test_a_damaged_marker_or_shard_makes_its_task_run_again(synthetic_run, tmp_path):
+    output = tmp_path / "run"
+    recipe = synthetic_recipe(output)
+    run_recipe(recipe, progress=False)
+    first = manifest(output)
+    (output / ".spfactory" / "tasks" / "train-000001.json").write_text('{"task": "train-0')  # truncated
+    with open(output / first["shards"][0]["path"], "ab") as shard:
+        shard.write(b"garbage")
+    stats = run_recipe(recipe, progress=False)
+    assert stats["tasks"]["ran"] == 2
+    assert manifest(output)["shards"] == first["shards"]
+
+
+def test_two_runs_on_one_folder_are_refused(tmp_path):
+    output = tmp_path / "busy"
+    recipe = synthetic_recipe(output)
+    run_recipe(recipe, progress=False)
+    with open(output / ".spfactory" / "lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        with pytest.raises(OutputConflict, match="another spfactory run is writing"):
+            run_recipe(recipe, progress=False)
+
+
+def test_overwrite_starts_again_and_the_description_does_not_matter(tmp_path):
+    output = tmp_path / "run"
+    run_recipe(synthetic_recipe(output), progress=False)
+    assert run_recipe(synthetic_recipe(output, description="typo fixed"), progress=False)["tasks"]["ran"] == 0
+    assert run_recipe(synthetic_recipe(output), overwrite=True, progress=False)["tasks"]["ran"] == 4
+    with pytest.raises(OutputConflict, match=r"changed: seed, stages\.0\.size"):
+        stages = [{"stage": "draw_tabletop", "size": 32}, SYNTHETIC_RECIPE["stages"][1]]
+        run_recipe(synthetic_recipe(output, seed=1, stages=stages), progress=False)

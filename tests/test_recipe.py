@@ -165,3 +165,21 @@ def test_a_stage_with_backends_names_them_when_the_backend_is_wrong():
             registry.lookup("stage", "detect_for_test")
     finally:
         del registry._registry["stage"]["detect_for_test:owlv2"]
+
+
+@pytest.mark.parametrize(
+    ("change", "expected"),
+    [
+        ({"stages": ["draw_tabletop"]}, "stages[0]: expected a mapping with a 'stage' key"),
+        ({"source": "synthetic"}, "source: expected a mapping with a 'kind' key"),
+        ({"stages": [{"stage": ["a", "b"]}]}, "stages[0]: expected a mapping with a 'stage' key"),
+    ],
+)
+def test_shapes_that_are_not_mappings_get_a_message_not_a_traceback(tmp_path, change, expected):
+    raw = {**json.loads(json.dumps(SYNTHETIC_RECIPE)), **change}
+    assert expected in error_of(tmp_path, raw)
+
+
+def test_a_set_value_that_is_not_yaml(tmp_path):
+    with pytest.raises(RecipeError, match=r"--set name: the value '\[' is not valid YAML"):
+        load_recipe(write(tmp_path, SYNTHETIC_RECIPE), ["name=["])

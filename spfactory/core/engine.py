@@ -9,6 +9,8 @@ Ray worker."""
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import json
 import os
@@ -198,6 +200,15 @@ def _batched(items: Iterable, size: int) -> Iterator[list]:
         yield batch
 
 
+def item_key(item: Any) -> str:
+    """The key a reject of `item` is recorded under: a Sample's key, a source item's "key"."""
+    if isinstance(item, Sample):
+        return item.key
+    if isinstance(item, dict) and "key" in item:
+        return str(item["key"])
+    return str(item)
+
+
 def _run_stage(stage: Stage, items: Iterable, task: Task, stats: StageStats, rejects: list) -> Iterator:
     for batch in _batched(items, stage.resources.batch_size):
         stats.items_in += len(batch)
@@ -205,7 +216,9 @@ def _run_stage(stage: Stage, items: Iterable, task: Task, stats: StageStats, rej
             results = list(stage.process(batch, task))
         except Exception as error:  # one bad batch must not end the run: record it and go on
             reason = f"{type(error).__name__}: {error}"
-            results = [Reject(getattr(item, "key", str(item)), reason) for item in batch]
+            results = [Reject(item_key(item), reason) for item in batch]
+        if not results:  # nothing may disappear silently, even when a stage forgets to say why
+            results = [Reject(item_key(item), "dropped without a reason") for item in batch]
         for result in results:
             if isinstance(result, Reject):
                 result.stage = result.stage or stage.name
@@ -214,6 +227,15 @@ def _run_stage(stage: Stage, items: Iterable, task: Task, stats: StageStats, rej
             else:
                 stats.items_out += 1
                 yield result
+
+
+def stage_labels(stages: list[Stage]) -> list[str]:
+    """Names for the stats of each stage: its name, numbered when a recipe uses it twice."""
+    labels = []
+    for stage in stages:
+        count = sum(1 for label in labels if label.split("#")[0] == stage.name)
+        labels.append(stage.name if count == 0 else f"{stage.name}#{count + 1}")
+    return labels
 
 
 def task_marker(output: Path, task_id: str) -> Path:
@@ -238,23 +260,42 @@ def run_task(
             on_items(1)
             yield item
 
+    labels = stage_labels(pipeline.stages)
     timed = [_Timed(counted_source())]
-    for stage in pipeline.stages:
-        stats[stage.name] = StageStats()
-        timed.append(_Timed(_run_stage(stage, timed[-1], task, stats[stage.name], rejects)))
+    for stage, label in zip(pipeline.stages, labels):
+        stats[label] = StageStats()
+        timed.append(_Timed(_run_stage(stage, timed[-1], task, stats[label], rejects)))
 
     limits = pipeline.recipe.shards
     writer = ShardWriter(output, "shards", task.id, task.split, limits.max_samples, int(limits.max_megabytes * 1e6))
+    stats["write"] = StageStats()
+    written: set[str] = set()
     for sample in timed[-1]:
         sample: Sample
+        stats["write"].items_in += 1
         sample.meta.setdefault("split", task.split)
         sample.meta["provenance"] = pipeline.provenance
-        writer.write(sample)
+        problem = (
+            f"duplicate key {sample.key!r}: a sample with this key was already written"
+            if sample.key in written
+            else None
+        )
+        if problem is None:
+            try:
+                writer.write(sample)
+            except (ValueError, TypeError) as error:  # a sample that breaks the schema, or will not encode
+                problem = f"invalid sample: {error}"
+        if problem:
+            rejects.append(asdict(Reject(sample.key, problem, stage="write")))
+            stats["write"].rejected += 1
+        else:
+            written.add(sample.key)
+            stats["write"].items_out += 1
     shards = [asdict(s) for s in writer.close()]
 
     stats["source"].seconds = timed[0].seconds
-    for stage, before, after in zip(pipeline.stages, timed, timed[1:]):
-        stats[stage.name].seconds = after.seconds - before.seconds  # exclusive of upstream
+    for label, before, after in zip(labels, timed, timed[1:]):
+        stats[label].seconds = after.seconds - before.seconds  # exclusive of upstream
     result = TaskResult(task.id, pipeline.hash, shards, rejects, {k: asdict(v) for k, v in stats.items()})
     result.seconds = time.perf_counter() - start
     _write_json_atomic(task_marker(output, task.id), asdict(result))
@@ -279,37 +320,60 @@ def prepare_output(recipe, output: Path, overwrite: bool) -> None:
     """Claim `output` for this recipe: refuse one made by another recipe unless `overwrite`."""
     state = output / STATE_DIR / "recipe.json"
     current = recipe_hash(recipe)
-    if state.exists():
-        previous = json.loads(state.read_text())
-        if previous["recipe_hash"] != current:
-            if not overwrite:
-                raise OutputConflict(
-                    f"{output} holds the output of a different recipe ({previous['name']!r}, hash "
-                    f"{previous['recipe_hash']}; this one is {current}). Choose another output folder, "
-                    "or pass --overwrite to delete it and start again."
-                )
-            shutil.rmtree(output)
-    elif overwrite and output.exists():
+    if overwrite and output.exists():
         shutil.rmtree(output)
-    elif output.exists() and any(output.iterdir()):
-        if not overwrite:
+    elif state.exists():
+        try:
+            previous = json.loads(state.read_text())
+        except ValueError:
             raise OutputConflict(
-                f"{output} exists and was not made by spfactory. Choose another output folder, "
-                "or pass --overwrite to delete it."
+                f"{state} is damaged, so spfactory cannot tell which recipe made {output}. "
+                "Pass --overwrite to delete the folder and start again."
+            ) from None
+        if previous["recipe_hash"] != current:
+            changed = _changed_keys(previous["recipe"], recipe.model_dump(mode="json"))
+            raise OutputConflict(
+                f"{output} holds the output of a different recipe ({previous['name']!r}; changed: "
+                f"{', '.join(changed) or 'the recipe'}). Choose another output folder, "
+                "or pass --overwrite to delete it and start again."
             )
+    elif output.exists() and any(output.iterdir()):
+        raise OutputConflict(
+            f"{output} exists and was not made by spfactory. Choose another output folder, "
+            "or pass --overwrite to delete it."
+        )
     _write_json_atomic(state, {"name": recipe.name, "recipe_hash": current, "recipe": recipe.model_dump(mode="json")})
 
 
+def _changed_keys(old: Any, new: Any, path: str = "") -> list[str]:
+    """Dotted paths where two resolved recipes differ (what made an output 'different')."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        keys = [k for k in {**old, **new} if k not in ("output", "executor", "description")]
+        return [c for k in keys for c in _changed_keys(old.get(k), new.get(k), f"{path}{k}.")]
+    if isinstance(old, list) and isinstance(new, list) and len(old) == len(new):
+        return [c for i, (a, b) in enumerate(zip(old, new)) for c in _changed_keys(a, b, f"{path}{i}.")]
+    return [path.rstrip(".")] if old != new else []
+
+
 def finished_results(output: Path, tasks: list[Task], current_hash: str) -> dict[str, TaskResult]:
+    """The tasks whose marker is readable and whose shards are all there at their recorded size."""
     done = {}
     for task in tasks:
         marker = task_marker(output, task.id)
-        if marker.exists():
+        if not marker.exists():
+            continue
+        try:
             data = json.loads(marker.read_text())
-            shards_present = all((output / s["path"]).exists() for s in data["shards"])
-            if data["recipe_hash"] == current_hash and shards_present:
-                data.pop("samples")
-                done[task.id] = TaskResult(**data)
+            data.pop("samples")
+            result = TaskResult(**data)
+        except (ValueError, KeyError, TypeError):  # a damaged marker: redo the task
+            marker.unlink()
+            continue
+        intact = all(
+            (output / s["path"]).exists() and (output / s["path"]).stat().st_size == s["bytes"] for s in result.shards
+        )
+        if result.recipe_hash == current_hash and intact:
+            done[task.id] = result
     return done
 
 
@@ -365,9 +429,19 @@ def _library_versions() -> dict[str, str]:
     return found
 
 
+@contextlib.contextmanager
+def _exclusive(output: Path):
+    """Hold a lock on the output folder: two runs writing one folder would delete each other's parts."""
+    with open(output / STATE_DIR / "lock", "w") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise OutputConflict(f"another spfactory run is writing to {output}; wait for it, or stop it") from None
+        yield
+
+
 def run_recipe(recipe, overwrite: bool = False, progress: bool = True) -> dict:
     """Run (or resume) a validated recipe; returns the run's stats."""
-    from spfactory.core.executors import executor_for
 
     output = Path(recipe.output)
     pipeline = Pipeline(recipe)
@@ -375,6 +449,13 @@ def run_recipe(recipe, overwrite: bool = False, progress: bool = True) -> dict:
         stage.check()  # before anything is written
     tasks = pipeline.plan()
     prepare_output(recipe, output, overwrite)
+    with _exclusive(output):
+        return _run_tasks(recipe, pipeline, tasks, output, progress)
+
+
+def _run_tasks(recipe, pipeline: Pipeline, tasks: list[Task], output: Path, progress: bool) -> dict:
+    from spfactory.core.executors import executor_for
+
     results = finished_results(output, tasks, pipeline.hash)
     pending = [t for t in tasks if t.id not in results]
     for leftover in (output / "shards").glob("*.tmp"):

@@ -25,6 +25,8 @@ def decode_rle(rle: dict) -> np.ndarray:
 
 
 def mask_area(rle: dict) -> int:
+    if isinstance(rle["counts"], list):  # uncompressed: its runs alternate 0s and 1s
+        return int(sum(rle["counts"][1::2]))
     return int(coco_mask.area({"size": rle["size"], "counts": rle["counts"].encode("ascii")}))
 
 

@@ -55,8 +55,13 @@ def _component_union(kind: str, key: str):
 
     def discriminate(value: Any) -> str | None:
         if isinstance(value, dict):
-            return registry.tag(value.get(key), value.get("backend")) if value.get(key) else None
-        return registry.tag(getattr(value, key), getattr(value, "backend", None))
+            name, backend = value.get(key), value.get("backend")
+            if not isinstance(name, str) or not isinstance(backend, str | None):
+                return None  # reported as "missing key" with the path, not a crash
+            return registry.tag(name, backend)
+        if isinstance(value, BaseModel):
+            return registry.tag(getattr(value, key), getattr(value, "backend", None))
+        return None
 
     return Annotated[Union[tuple(members)], Discriminator(discriminate)]  # noqa: UP007 (built at run time)
 
@@ -92,6 +97,10 @@ def apply_override(raw: dict, assignment: str) -> None:
     if "=" not in assignment:
         raise RecipeError(f"--set {assignment!r}: expected KEY.PATH=VALUE, e.g. --set seed=3")
     path, text = assignment.split("=", 1)
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise RecipeError(f"--set {path}: the value {text!r} is not valid YAML: {error}") from None
     keys = path.strip().split(".")
     node: Any = raw
     for i, key in enumerate(keys):
@@ -99,11 +108,11 @@ def apply_override(raw: dict, assignment: str) -> None:
         if isinstance(node, list):
             index = _list_index(node, key, path)
             if last:
-                node[index] = yaml.safe_load(text)
+                node[index] = value
             node = node[index]
         elif isinstance(node, dict):
             if last:
-                node[key] = yaml.safe_load(text)
+                node[key] = value
             else:
                 node = node.setdefault(key, {})
         else:
@@ -135,6 +144,8 @@ def load_recipe(path: str | Path, overrides: tuple[str, ...] | list[str] = ()):
         raise RecipeError(f"{path} is a folder; give a recipe file, e.g. recipes/sim-demo.yaml") from None
     except OSError as error:
         raise RecipeError(f"{path}: cannot read the recipe: {error.strerror}") from None
+    except UnicodeDecodeError:
+        raise RecipeError(f"{path}: not a text file (a recipe is UTF-8 YAML)") from None
     except yaml.YAMLError as error:
         raise RecipeError(f"{path}: not valid YAML: {error}") from None
     if not isinstance(raw, dict):
@@ -169,7 +180,7 @@ def _describe(origin: str, error: dict, raw: dict) -> str:
         return f"{where}: not a valid {what}"
     if kind == "union_tag_not_found" and top_level:
         key = "stage" if loc and loc[0] == "stages" else "kind"
-        return f"{where}: missing key {key!r} (which {key} to run)"
+        return f"{where}: expected a mapping with a {key!r} key naming the {key}, e.g. {{{key}: NAME, ...}}"
     if kind == "missing":
         return f"{where}: missing required key"
     if kind == "extra_forbidden":
@@ -191,6 +202,6 @@ def _at(raw: Any, loc: list) -> Any:
 
 
 def recipe_hash(recipe) -> str:
-    """What the samples depend on: everything but where they go and how many processes run."""
-    data = recipe.model_dump(mode="json", exclude={"output", "executor"})
+    """What the samples depend on: everything but where they go, what runs them, the description."""
+    data = recipe.model_dump(mode="json", exclude={"output", "executor", "description"})
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]

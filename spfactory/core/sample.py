@@ -48,7 +48,9 @@ class ObjectAnnotation(_Strict):
     score: float | None = Field(None, description="detector score; null for ground truth")
     stage: str = Field(description="the stage that produced this annotation")
     model: str | None = Field(None, description="model id or backend that produced it")
-    receptacle_id: int | None = Field(None, description="id of the receptacle it stands on (0 = floor)")
+    receptacle_id: int | None = Field(
+        None, description="id (in `receptacles`) of the receptacle it stands on; the floor is a receptacle too"
+    )
     position: tuple[float, float, float] | None = Field(None, description="world xyz of its base, metres")
     verification: Verification | None = None
 

@@ -30,8 +30,8 @@ def encode_file(ext: str, value: np.ndarray | bytes | dict) -> bytes:
         return json.dumps(value, separators=(",", ":")).encode()
     if suffix in ("jpg", "jpeg", "png"):
         array = np.asarray(value)
-        if array.ndim == 3:  # our arrays are RGB, OpenCV writes BGR
-            array = array[..., ::-1]
+        if array.ndim == 3 and array.shape[2] in (3, 4):  # our arrays are RGB(A), OpenCV writes BGR(A)
+            array = cv2.cvtColor(array, cv2.COLOR_RGB2BGR if array.shape[2] == 3 else cv2.COLOR_RGBA2BGRA)
         params = [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY] if suffix != "png" else [cv2.IMWRITE_PNG_COMPRESSION, 3]
         ok, buffer = cv2.imencode("." + suffix, np.ascontiguousarray(array), params)
         if not ok:

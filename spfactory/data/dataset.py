@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +30,11 @@ def shard_paths(output: str | Path, split: str | None = None) -> list[str]:
 
 
 def _rank_and_world(rank: int | None, world_size: int | None) -> tuple[int, int]:
-    if rank is not None and world_size is not None:
+    if (rank is None) != (world_size is None):
+        raise ValueError("give both rank and world_size, or neither (then torch.distributed or RANK/WORLD_SIZE)")
+    if rank is not None:
+        if not 0 <= rank < world_size:
+            raise ValueError(f"rank must be in [0, world_size): got rank {rank}, world_size {world_size}")
         return rank, world_size
     if torch.distributed.is_available() and torch.distributed.is_initialized():
         return torch.distributed.get_rank(), torch.distributed.get_world_size()
@@ -50,7 +55,9 @@ class SPDataset(torch.utils.data.IterableDataset):
         as_tensors: float CHW image tensors and 1xHxW masks instead of numpy arrays.
 
     Every rank x worker reads a disjoint subset of whole shards, so one epoch yields each
-    sample once overall (ranks get uneven counts when shards do not divide evenly)."""
+    sample once overall (ranks get uneven counts when shards do not divide evenly). With
+    DataLoader(persistent_workers=True) the workers keep the epoch they started with, so
+    `set_epoch` does not reshuffle: use non-persistent workers to reshuffle per epoch."""
 
     def __init__(
         self,
@@ -67,6 +74,12 @@ class SPDataset(torch.utils.data.IterableDataset):
         self.shards = list(output) if isinstance(output, list) else shard_paths(output, split)
         self.shuffle, self.seed, self.shuffle_buffer = shuffle, seed, shuffle_buffer
         self.rank, self.world_size = _rank_and_world(rank, world_size)
+        if self.world_size > len(self.shards):
+            warnings.warn(
+                f"{len(self.shards)} shards for {self.world_size} ranks: some ranks read nothing (and distributed "
+                "training waits for them); write smaller shards (shards.max_samples) to spread them",
+                stacklevel=2,
+            )
         self.as_tensors = as_tensors
         self.epoch = 0
 
@@ -95,14 +108,16 @@ class SPDataset(torch.utils.data.IterableDataset):
 
 
 def collate(samples: list[dict]) -> dict:
-    """Batch samples: stack tensors/arrays of equal shape, keep everything else as lists."""
+    """Batch samples: stack tensors/arrays of equal shape, keep everything else (and mixed
+    or missing values, e.g. depth from one run and not another) as lists."""
     batch = {}
     for name in samples[0]:
         values = [s[name] for s in samples]
         first = values[0]
-        if isinstance(first, torch.Tensor) and all(v.shape == first.shape for v in values):
+        same = all(type(v) is type(first) and getattr(v, "shape", None) == getattr(first, "shape", 0) for v in values)
+        if isinstance(first, torch.Tensor) and same:
             batch[name] = torch.stack(values)
-        elif isinstance(first, np.ndarray) and all(v.shape == first.shape for v in values):
+        elif isinstance(first, np.ndarray) and same:
             batch[name] = torch.from_numpy(np.stack(values))
         else:
             batch[name] = values

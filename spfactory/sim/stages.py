@@ -64,7 +64,10 @@ class Rooms(Source):
         for index in range(p.scenes):
             scene_id = f"{p.scene_prefix}-{index:04d}"
             split = "val" if index >= p.scenes - p.val_scenes else "train"
-            objects = [{"scene": scene_id, "object": o.id} for o in scene_for(self.recipe, scene_id).objects]
+            objects = [
+                {"key": f"{scene_id}-o{o.id:02d}", "scene": scene_id, "object": o.id}
+                for o in scene_for(self.recipe, scene_id).objects
+            ]
             tasks.append(Task(f"{split}-{counters[split]:06d}", split, objects))
             counters[split] += 1
         return tasks
@@ -74,13 +77,23 @@ class PolarParams(Params):
     width: int = Field(320, ge=32, le=4096, description="image width, pixels")
     height: int = Field(240, ge=32, le=4096, description="image height, pixels")
     fov_deg: float = Field(60.0, gt=5, lt=170, description="vertical field of view, degrees")
-    radii: list[float] = Field([0.5, 1.0, 1.5, 2.0], min_length=1, description="camera distances from the object, m")
-    theta_step_deg: float = Field(10.0, gt=0, le=360, description="angle between viewpoints on a circle")
+    radii: list[float] = Field(
+        [0.5, 1.0, 1.5, 2.0], min_length=1, description="camera distances from the object, m (distinct to the cm)"
+    )
+    theta_step_deg: int = Field(10, ge=1, le=360, description="angle between viewpoints on a circle, whole degrees")
     camera_height: float | None = Field(
         None, gt=0, description="camera height above the floor, m; default: 0.5 m above the object"
     )
     min_coverage: float = Field(0.05, ge=0, le=1, description="keep views where the object covers this share")
     settle_seconds: float = Field(1.5, ge=0, description="physics time for objects to come to rest")
+
+    @model_validator(mode="after")
+    def _distinct_views(self):
+        # view keys hold r in cm and theta in degrees: two views must not share a key
+        centimetres = [round(r * 100) for r in self.radii]
+        if min(self.radii) <= 0 or len(set(centimetres)) != len(centimetres):
+            raise ValueError(f"radii must be positive and distinct to the centimetre, got {self.radii}")
+        return self
 
 
 @register_stage
@@ -105,7 +118,7 @@ class RenderPolar(Stage):
         for item in batch:
             world = self._world_for(item["scene"])
             state = self._states[item["object"]]
-            key = f"{item['scene']}-o{item['object']:02d}"
+            key = item["key"]
             if not state.resting:
                 yield Reject(key, f"object did not come to rest: {state.reason}")
                 continue
@@ -133,7 +146,7 @@ class RenderPolar(Stage):
             labels = world.render(camera, outputs=["label"])["label"]
             target = labels == label
             coverage = float(target.mean())
-            if coverage < p.min_coverage:
+            if coverage < p.min_coverage or not target.any():
                 continue
             seen = {**world.read(["rgb"]), "label": labels}  # the same view, with the object
             unseen = world.render(camera, hidden_object_ids=[object_id])
