@@ -19,12 +19,21 @@ say "installing Python packages (torch CPU build, webdataset, sapien, ...)"
 # cv2); its real dependencies are in pyproject.toml.
 "${pip[@]}" --no-deps sapien==3.0.3
 
-if "$venv/bin/python" -c "from spfactory.sim.device import check_render_device; check_render_device()" 2>/dev/null; then
-  say "SAPIEN render device: found"
-else
+# exit 3: SAPIEN works but found no render device; anything else is a broken install
+check='from spfactory.sim.device import RenderDeviceError, check_render_device
+try:
+    check_render_device()
+except RenderDeviceError:
+    raise SystemExit(3)'
+status=0
+"$venv/bin/python" -c "$check" || status=$?
+if [ "$status" -eq 3 ]; then
   say "SAPIEN found no Vulkan render device; installing Mesa's CPU renderer (lavapipe)"
   scripts/install-render-device.sh
-  "$venv/bin/python" -c "from spfactory.sim.device import check_render_device; check_render_device()"
-  say "SAPIEN render device: found"
+  "$venv/bin/python" -c "$check" || { say "still no render device after installing Mesa: see README, Installation"; exit 1; }
+elif [ "$status" -ne 0 ]; then
+  say "the Python packages are installed but SAPIEN does not import (error above); remove $venv and run make setup again"
+  exit 1
 fi
+say "SAPIEN render device: found"
 say "ready: $venv"

@@ -9,8 +9,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import webdataset as wds
 
-from spfactory.data import SPDataset
+from spfactory.data import decode_sample, shard_paths
 
 TARGET_COLOUR = np.array([255, 40, 40])  # red: where the object was (the SP target)
 TILE_HEIGHT = 160
@@ -68,15 +69,17 @@ def sample_tile(sample: dict) -> np.ndarray:
 
 
 def pick_samples(output: Path, split: str | None, count: int, seed: int) -> list[dict]:
-    """A seeded uniform pick of `count` samples, holding only those in memory (reservoir)."""
+    """A seeded uniform pick of `count` samples (reservoir sampling over the raw records, so
+    only the chosen ones are decoded and held in memory)."""
     rng = random.Random(seed)
     chosen: list[dict] = []
-    for i, sample in enumerate(SPDataset(output, split=split)):
+    records = wds.WebDataset(shard_paths(output, split), shardshuffle=False, empty_check=False)
+    for i, raw in enumerate(records):
         if len(chosen) < count:
-            chosen.append(sample)
+            chosen.append(raw)
         elif (j := rng.randint(0, i)) < count:
-            chosen[j] = sample
-    return sorted(chosen, key=lambda s: s["key"])
+            chosen[j] = raw
+    return sorted((decode_sample(raw) for raw in chosen), key=lambda s: s["key"])
 
 
 def make_gallery(output: str | Path, split: str | None = None, count: int = 24, seed: int = 0) -> tuple[Path, Path]:
