@@ -1,7 +1,8 @@
 """`make bench`: every figure as a ratio against a baseline run side by side in this script.
 
-Writes bench/results.json and prints it. Goals (issue 2): shard write+read >= 0.9 of raw
-webdataset; render-sim >= 0.8 of a bare SAPIEN loop; peak memory flat when samples grow 10x."""
+Writes bench/results.json and prints it. Goals: shard write+read >= 0.9 of raw webdataset;
+render-sim >= 0.8 of a bare SAPIEN loop; download >= 1.0x img2dataset's images/s; peak memory
+flat when the input grows 10x; build throughput per stage (where the time goes)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
+import build_bench  # noqa: E402
 import download_bench  # noqa: E402
 import memory_bench  # noqa: E402
 import shards_bench  # noqa: E402
@@ -24,6 +26,7 @@ def main() -> None:
         ("shards", shards_bench.run),
         ("render_sim", sim_bench.run),
         ("download", download_bench.run),
+        ("build", build_bench.run),
         ("memory", memory_bench.run),
     ):
         start = time.perf_counter()

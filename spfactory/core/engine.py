@@ -270,6 +270,7 @@ def run_task(
     writer = ShardWriter(output, "shards", task.id, task.split, limits.max_samples, int(limits.max_megabytes * 1e6))
     stats["write"] = StageStats()
     written: set[str] = set()
+    writing_started = time.perf_counter()
     for sample in timed[-1]:
         sample: Sample
         stats["write"].items_in += 1
@@ -292,6 +293,7 @@ def run_task(
             written.add(sample.key)
             stats["write"].items_out += 1
     shards = [asdict(s) for s in writer.close()]
+    stats["write"].seconds = time.perf_counter() - writing_started - timed[-1].seconds
 
     stats["source"].seconds = timed[0].seconds
     for label, before, after in zip(labels, timed, timed[1:]):
