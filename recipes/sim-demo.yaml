@@ -1,7 +1,7 @@
 # What `make demo` runs: paired Semantic Placement views of 4 procedural rooms, rendered in
 # SAPIEN on the CPU (no GPU, no weights), 3 rooms for train and 1 for val.
 name: sim-demo
-description: Polar views around each object of 4 simulated rooms; about 2 minutes on 2 cores.
+description: Polar views around each object of 4 simulated rooms; under a minute on 2 cores.
 seed: 0
 output: out/sim-demo
 categories: [cushion, potted plant, book, vase, alarm clock, laptop, table lamp, toaster, trash can]
