@@ -165,6 +165,16 @@ class SDInpainter:
                 f"stage inpaint (sd): no pipeline folder at {str(path)!r}. Pass model: a local diffusers "
                 "folder (e.g. a download of stabilityai/stable-diffusion-2-inpainting) or a hub id (owner/name)"
             )
+        else:  # a hub id: its pipeline config must be there (an unknown id fails now, not mid-run)
+            from diffusers import DiffusionPipeline
+
+            try:
+                DiffusionPipeline.load_config(model)
+            except Exception as error:  # offline, unknown id, no access
+                raise StageCheckError(
+                    f"stage inpaint (sd): could not find the pipeline {model!r} on the hub ({type(error).__name__}). "
+                    "Check the id, or pass model: a local diffusers folder saved with save_pretrained"
+                ) from None
 
     def load(self) -> None:
         import torch

@@ -447,7 +447,8 @@ def test_check_says_which_model_to_pass(tmp_path, sd_folder):
         make_stage({"backend": "sd", "model": str(tmp_path)}).check()
     with pytest.raises(StageCheckError, match="stage inpaint \\(lama\\)"):
         mixture(tmp_path / "missing.pt", sd_folder).check()
-    make_stage({"backend": "sd", "model": "stabilityai/stable-diffusion-2-inpainting"}).check()  # a hub id
+    with pytest.raises(StageCheckError, match="could not find the pipeline 'owner/no-such-pipeline' on the hub"):
+        make_stage({"backend": "sd", "model": "owner/no-such-pipeline"}).check()  # a hub id it cannot find
     make_stage(sd_config(sd_folder)).check()
 
 
