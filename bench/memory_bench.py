@@ -1,6 +1,6 @@
 """Peak memory of a run and of a full read as the number of samples grows 10x.
 
-Each measurement runs in a fresh process and reports its own peak resident set size."""
+Each measurement runs in a fresh process and reports its own peak resident set size (VmHWM)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import tempfile
 from pathlib import Path
 
 CHILD = r"""
-import json, resource, sys
+import json, sys
 from spfactory.core.engine import run_recipe
 from spfactory.core.recipe import validate_recipe
 from spfactory.data import SPDataset
@@ -20,7 +20,8 @@ if sys.argv[2] == "write":
     run_recipe(recipe, progress=False)
 else:
     assert sum(1 for _ in SPDataset(recipe.output, split=None)) > 0
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+# VmHWM, not ru_maxrss: Linux carries ru_maxrss over from the forking parent across exec
+print(next(int(line.split()[1]) for line in open("/proc/self/status") if line.startswith("VmHWM")) / 1024)
 """
 
 
