@@ -44,9 +44,10 @@ def _fail(message: str, code: int = 2) -> None:
 
 def _user_errors():
     """The errors a user can fix: shown as one message with exit code 2, never a traceback."""
+    from spfactory.core.executors import RayLayoutError
     from spfactory.sim.device import RenderDeviceError
 
-    return (RecipeError, UnknownComponent, OutputConflict, StageCheckError, RenderDeviceError)
+    return (RecipeError, UnknownComponent, OutputConflict, StageCheckError, RenderDeviceError, RayLayoutError)
 
 
 def _run(

@@ -4,12 +4,12 @@ import pytest
 import ray
 
 from spfactory.core.engine import run_recipe
-from tests.conftest import synthetic_recipe
+from tests.conftest import SYNTHETIC_RECIPE, synthetic_recipe
 
 
 @pytest.fixture(scope="module")
 def local_ray():
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    ray.init(num_cpus=3, include_dashboard=False, log_to_driver=False, configure_logging=False)
     yield ray
     ray.shutdown()
 
@@ -23,3 +23,58 @@ def test_ray_executor_writes_the_same_shards_as_the_local_one(local_ray, synthet
     assert ours["shards"] == local["shards"]  # same keys, same bytes: checksums included
     assert (output / "rejects.jsonl").read_text() == (synthetic_run / "rejects.jsonl").read_text()
     assert stats["tasks"] == {"planned": 4, "finished": 4, "ran": 4}
+
+
+@pytest.mark.slow
+def test_model_stages_run_in_actor_pools_and_write_what_the_local_executor_writes(local_ray, synthetic_run, tmp_path):
+    from spfactory.core.recipe import validate_recipe
+    from spfactory.export import export_coco
+    from tests.build.tiny_models import build_owlv2, build_sam
+
+    coco = export_coco(synthetic_run, tmp_path / "coco")
+    owl, sam = build_owlv2(tmp_path / "owlv2"), build_sam(tmp_path / "sam")
+
+    def recipe(output, executor):
+        return validate_recipe(
+            {
+                "name": "ray-models",
+                "output": str(output),
+                "categories": ["vase", "book", "laptop"],
+                "executor": executor,
+                "source": {
+                    "kind": "coco",
+                    "annotations": str(coco),
+                    "items_per_task": 4,
+                    "limit": 12,
+                    "val_fraction": 0,
+                },
+                "stages": [
+                    {"stage": "load"},
+                    {
+                        "stage": "detect",
+                        "backend": "owlv2",
+                        "model": str(owl),
+                        "score_threshold": 0.0,
+                        "max_per_category": 1,
+                    },
+                    {"stage": "segment", "backend": "sam", "model": str(sam), "max_fraction": 1.0},
+                    {"stage": "inpaint", "backend": "opencv"},
+                ],
+            }
+        )
+
+    local = run_recipe(recipe(tmp_path / "local", {"kind": "local", "workers": 1}), progress=False)
+    pooled = run_recipe(recipe(tmp_path / "ray", {"kind": "ray", "workers": 1, "model_actors": 1}), progress=False)
+    assert pooled["samples"] == local["samples"] > 0
+    shards = [json.loads((tmp_path / run / "manifest.json").read_text())["shards"] for run in ("local", "ray")]
+    assert shards[0] == shards[1]
+
+
+def test_a_layout_the_cluster_cannot_hold_is_refused(local_ray, synthetic_run, tmp_path):
+    from spfactory.core.executors import RayLayoutError
+    from spfactory.core.recipe import validate_recipe
+
+    raw = {**json.loads(json.dumps(SYNTHETIC_RECIPE)), "output": str(tmp_path / "big")}
+    raw["executor"] = {"kind": "ray", "workers": 8}
+    with pytest.raises(RayLayoutError, match=r"needs 4 CPU \(the cluster has 3\)"):
+        run_recipe(validate_recipe(raw), progress=False)

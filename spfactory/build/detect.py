@@ -346,7 +346,7 @@ class DetectorStage(Stage):
 
     def __init__(self, params, recipe):
         super().__init__(params, recipe)
-        self.resources = Resources(gpus=1 if uses_gpu(params.device) else 0, batch_size=params.batch_size)
+        self.resources = Resources(gpus=1 if uses_gpu(params.device) else 0, batch_size=params.batch_size, model=True)
         self._detector: Detector | None = None
 
     def describe(self) -> str:

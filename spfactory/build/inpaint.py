@@ -36,6 +36,7 @@ from spfactory.build.inpainters import (
     Failed,
     Inpainter,
     LamaOptions,
+    OpenCVInpainter,
     OpenCVOptions,
     SDOptions,
     inpainter_for,
@@ -128,7 +129,10 @@ class Inpaint(Stage):
     def __init__(self, params, recipe):
         super().__init__(params, recipe)
         self.inpainters: list[Inpainter] = [inpainter_for(options) for options in self._options()]
-        self.resources = Resources(gpus=1 if any(i.needs_gpu for i in self.inpainters) else 0)
+        self.resources = Resources(
+            gpus=1 if any(i.needs_gpu for i in self.inpainters) else 0,
+            model=not all(isinstance(i, OpenCVInpainter) for i in self.inpainters),
+        )
 
     def _options(self) -> list[Params]:
         return [self.params]

@@ -184,7 +184,7 @@ class SegmentSam(Stage):
 
     def __init__(self, params, recipe):
         super().__init__(params, recipe)
-        self.resources = Resources(gpus=1 if uses_gpu(params.device) else 0, batch_size=params.batch_size)
+        self.resources = Resources(gpus=1 if uses_gpu(params.device) else 0, batch_size=params.batch_size, model=True)
         self._segmenter: SamSegmenter | None = None
 
     def check(self) -> None:

@@ -37,6 +37,7 @@ class Resources:
     cpus: float = 1
     gpus: float = 0
     batch_size: int = 1
+    model: bool = False  # loads a model in setup(): the ray executor serves it from a pool of actors
 
 
 @dataclass

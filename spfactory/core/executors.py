@@ -17,7 +17,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from spfactory.core.engine import Pipeline, Task, TaskResult, recipe_from_json, run_task
+from spfactory.core.engine import Pipeline, Stage, Task, TaskResult, recipe_from_json, run_task
 
 
 class Executor:
@@ -102,12 +102,13 @@ def _run_in_worker(task: dict, output: str) -> dict:
 
 
 class RayExecutor(Executor):
-    """Tasks on a Ray cluster: `workers` actors each hold the pipeline (models set up once per
-    actor) and ask for the most CPUs and GPUs any stage declares. The output folder must be
-    on storage every node sees."""
+    """Tasks on a Ray cluster. Every stage that loads a model (`resources.model`) runs in its
+    own pool of `model_actors` actors, each asking for the CPUs and GPUs the stage declares and
+    loading the model once; `workers` task runners run the other stages and send batches to the
+    pools. The output folder must be on storage every node sees."""
 
-    def __init__(self, workers: int, address: str | None):
-        self.workers, self.address = workers, address
+    def __init__(self, workers: int, address: str | None, model_actors: int):
+        self.workers, self.address, self.model_actors = workers, address, model_actors
 
     def _results(self, recipe, tasks, output, bar) -> Iterator[TaskResult]:
         import ray
@@ -116,20 +117,81 @@ class RayExecutor(Executor):
         if not ray.is_initialized():
             ray.init(address=self.address, log_to_driver=False, configure_logging=False)
         pipeline = Pipeline(recipe)
-        cpus = max([1.0, *(s.resources.cpus for s in pipeline.stages)])
-        gpus = max([0.0, *(s.resources.gpus for s in pipeline.stages)])
-        actor = ray.remote(num_cpus=cpus, num_gpus=gpus)(_PipelineActor)
         recipe_json = recipe.model_dump(mode="json")
-        pool = ActorPool([actor.remote(recipe_json) for _ in range(min(self.workers, len(tasks)))])
+        pools = {
+            index: [
+                ray.remote(num_cpus=stage.resources.cpus, num_gpus=stage.resources.gpus)(_StageActor).remote(
+                    recipe_json, index
+                )
+                for _ in range(self.model_actors)
+            ]
+            for index, stage in enumerate(pipeline.stages)
+            if stage.resources.model
+        }
+        cpus = max([1.0, *(s.resources.cpus for s in pipeline.stages if not s.resources.model)])
+        runners = min(self.workers, len(tasks))
+        _check_fits(ray, {"CPU": runners * cpus, "GPU": 0.0}, pipeline, self.model_actors)
+        runner = ray.remote(num_cpus=cpus)(_TaskRunner)
+        runners = [runner.remote(recipe_json, pools, i) for i in range(runners)]
         sizes = {t.id: len(t.items) for t in tasks}
-        for result in pool.map_unordered(lambda a, t: a.run.remote(asdict(t), str(output)), tasks):
+        for result in ActorPool(runners).map_unordered(lambda a, t: a.run.remote(asdict(t), str(output)), tasks):
             bar.update(sizes[result["task"]])
             yield TaskResult(**{k: v for k, v in result.items() if k != "samples"})
 
 
-class _PipelineActor:
-    def __init__(self, recipe_json: dict):
+def _check_fits(ray, needed: dict[str, float], pipeline: Pipeline, model_actors: int) -> None:
+    """Refuse a layout the cluster cannot hold: Ray would wait for it forever, silently."""
+    for stage in pipeline.stages:
+        if stage.resources.model:
+            needed["CPU"] += model_actors * stage.resources.cpus
+            needed["GPU"] += model_actors * stage.resources.gpus
+    have = ray.cluster_resources()
+    short = {k: (v, have.get(k, 0.0)) for k, v in needed.items() if v > have.get(k, 0.0)}
+    if short:
+        wanted = ", ".join(f"{v:g} {k} (the cluster has {h:g})" for k, (v, h) in short.items())
+        raise RayLayoutError(
+            f"this recipe on Ray needs {wanted}: executor.workers task runners plus executor.model_actors "
+            "actors per model stage. Lower executor.workers or executor.model_actors, or add nodes."
+        )
+
+
+class RayLayoutError(RuntimeError):
+    """The Ray cluster cannot hold the runners and model actors a recipe asks for."""
+
+
+class _StageActor:
+    """One model stage, set up (model loaded) once, serving batches from task runners."""
+
+    def __init__(self, recipe_json: dict, index: int):
+        self.stage = Pipeline(recipe_from_json(recipe_json)).stages[index]
+        self.stage.setup()
+
+    def process(self, batch: list, task: Task) -> list:
+        return list(self.stage.process(batch, task))
+
+
+class _PooledStage:
+    """Stands in for a model stage inside a task runner: its batches go to the stage's actors."""
+
+    def __init__(self, stage: Stage, actors: list, offset: int):
+        self.name, self.backend, self.resources = stage.name, stage.backend, stage.resources
+        self._actors, self._turn = actors, offset
+
+    def setup(self) -> None:
+        pass  # the actors hold the model
+
+    def process(self, batch: list, task: Task) -> list:
+        import ray
+
+        self._turn += 1
+        return ray.get(self._actors[self._turn % len(self._actors)].process.remote(batch, task))
+
+
+class _TaskRunner:
+    def __init__(self, recipe_json: dict, pools: dict[int, list], number: int):
         self.pipeline = Pipeline(recipe_from_json(recipe_json))
+        for index, actors in pools.items():
+            self.pipeline.stages[index] = _PooledStage(self.pipeline.stages[index], actors, number)
 
     def run(self, task: dict, output: str) -> dict:
         return asdict(run_task(self.pipeline, Task(**task), Path(output)))
@@ -137,5 +199,5 @@ class _PipelineActor:
 
 def executor_for(config) -> Executor:
     if config.kind == "ray":
-        return RayExecutor(config.workers, config.address)
+        return RayExecutor(config.workers, config.address, config.model_actors)
     return LocalExecutor(config.workers)

@@ -41,6 +41,7 @@ class ExecutorConfig(Params):
     address: str | None = Field(
         None, description="ray: the cluster address ('auto' = the running cluster); default: start a local Ray"
     )
+    model_actors: int = Field(1, ge=1, description="ray: actors per model stage (each loads the model once)")
 
 
 def _component_union(kind: str, key: str):
