@@ -19,7 +19,7 @@ from spfactory.core.recipe import validate_recipe
 from spfactory.export import export_coco
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the tests' tiny model builders
-from tests.build.tiny_models import build_owlv2, build_sam  # noqa: E402
+from tests.build.tiny_models import build_owlv2, build_sam, random_model_stages  # noqa: E402
 
 CATEGORIES = ["vase", "book", "laptop"]
 TINY_IMAGES = 60
@@ -44,6 +44,7 @@ def pictures_as_coco(folder: Path, count: int) -> Path:
 
 
 def build_recipe(coco: Path, output: Path, detect: dict, segment: dict, items_per_task: int = 100) -> dict:
+    """load -> detect -> segment -> OpenCV inpainting over the COCO folder."""
     return {
         "name": "bench-build",
         "output": str(output),
@@ -100,16 +101,7 @@ def run(images: int = 300) -> dict:
             build_recipe(
                 coco,
                 tmp / "tiny",
-                # random weights: every box scores, so keep one per category; random SAM masks are
-                # huge, so keep them all (max_fraction 1) and build from fewer images
-                {
-                    "stage": "detect",
-                    "backend": "owlv2",
-                    "model": str(owl),
-                    "score_threshold": 0.0,
-                    "max_per_category": 1,
-                },
-                {"stage": "segment", "backend": "sam", "model": str(sam), "max_fraction": 1.0},
+                *random_model_stages(owl, sam),  # (build from fewer images: random masks are huge)
             ),
             limit=TINY_IMAGES,
         )

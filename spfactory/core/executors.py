@@ -59,7 +59,7 @@ class LocalExecutor(Executor):
         ticks = context.Queue()
         recipe_json = recipe.model_dump(mode="json")
         with ProcessPoolExecutor(
-            self.workers, mp_context=context, initializer=_init_worker, initargs=(recipe_json, ticks)
+            min(self.workers, len(tasks)), mp_context=context, initializer=_init_worker, initargs=(recipe_json, ticks)
         ) as pool:
             pending = {pool.submit(_run_in_worker, asdict(task), str(output)) for task in tasks}
             while pending:

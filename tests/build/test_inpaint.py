@@ -19,6 +19,7 @@ from spfactory.core.masks import encode_rle, mask_bbox
 from spfactory.core.recipe import Params, RecipeError, validate_recipe
 from spfactory.core.sample import Reject, Sample, hashed_key
 from spfactory.data import SPDataset
+from tests.build.tiny_models import sd_inpaint_pipeline
 
 BACKGROUND = (90, 140, 200)
 HEIGHT, WIDTH = 36, 44  # not multiples of 8: LaMa pads, SD resizes
@@ -147,65 +148,10 @@ def lama_file(tmp_path_factory):
     return path
 
 
-def tiny_sd_pipeline():
-    from diffusers import AutoencoderKL, DDIMScheduler, StableDiffusionInpaintPipeline, UNet2DConditionModel
-    from transformers import CLIPTextConfig, CLIPTextModel, CLIPTokenizer
-
-    torch.manual_seed(0)
-    unet = UNet2DConditionModel(
-        sample_size=16,
-        in_channels=9,  # latents + masked-image latents + mask: the inpainting UNet
-        out_channels=4,
-        block_out_channels=(8, 16),
-        layers_per_block=1,
-        down_block_types=("DownBlock2D", "CrossAttnDownBlock2D"),
-        up_block_types=("CrossAttnUpBlock2D", "UpBlock2D"),
-        cross_attention_dim=16,
-        attention_head_dim=4,
-        norm_num_groups=4,
-    )
-    vae = AutoencoderKL(
-        in_channels=3,
-        out_channels=3,
-        block_out_channels=(8, 8),
-        down_block_types=("DownEncoderBlock2D",) * 2,
-        up_block_types=("UpDecoderBlock2D",) * 2,
-        latent_channels=4,
-        norm_num_groups=4,
-    )
-    vocab = {"<|startoftext|>": 0, "<|endoftext|>": 1}
-    for letter in "abcdefghijklmnopqrstuvwxyz":
-        vocab[letter] = len(vocab)
-        vocab[letter + "</w>"] = len(vocab)
-    tokenizer = CLIPTokenizer(vocab=vocab, merges=[], model_max_length=16)
-    text_config = CLIPTextConfig(
-        vocab_size=len(vocab),
-        hidden_size=16,
-        intermediate_size=32,
-        num_attention_heads=2,
-        num_hidden_layers=1,
-        max_position_embeddings=16,
-        bos_token_id=0,
-        eos_token_id=1,
-        pad_token_id=1,
-    )
-    scheduler = DDIMScheduler(num_train_timesteps=100, steps_offset=1)
-    return StableDiffusionInpaintPipeline(
-        vae=vae,
-        text_encoder=CLIPTextModel(text_config),
-        tokenizer=tokenizer,
-        unet=unet,
-        scheduler=scheduler,
-        safety_checker=None,
-        feature_extractor=None,
-        requires_safety_checker=False,
-    )
-
-
 @pytest.fixture(scope="module")
 def sd_folder(tmp_path_factory):
     folder = tmp_path_factory.mktemp("sd") / "tiny-sd-inpainting"
-    tiny_sd_pipeline().save_pretrained(folder)
+    sd_inpaint_pipeline().save_pretrained(folder)
     return folder
 
 

@@ -231,3 +231,64 @@ def recipe_stages(stages: list[dict], categories: list[str]) -> list:
 
     raw = {"name": "stage-test", "output": "unused", "categories": categories, "source": {"kind": "synthetic"}}
     return Pipeline(validate_recipe({**raw, "stages": stages})).stages
+
+
+def sd_inpaint_pipeline():
+    """A tiny diffusers StableDiffusionInpaintPipeline (UNet in_channels=9), random weights, no safety checker."""
+    import torch
+    from diffusers import AutoencoderKL, DDIMScheduler, StableDiffusionInpaintPipeline, UNet2DConditionModel
+    from transformers import CLIPTextConfig, CLIPTextModel
+
+    torch.manual_seed(0)
+    unet = UNet2DConditionModel(
+        sample_size=16,
+        in_channels=9,  # latents + masked-image latents + mask: the inpainting UNet
+        out_channels=4,
+        block_out_channels=(8, 16),
+        layers_per_block=1,
+        down_block_types=("DownBlock2D", "CrossAttnDownBlock2D"),
+        up_block_types=("CrossAttnUpBlock2D", "UpBlock2D"),
+        cross_attention_dim=16,
+        attention_head_dim=4,
+        norm_num_groups=4,
+    )
+    vae = AutoencoderKL(
+        in_channels=3,
+        out_channels=3,
+        block_out_channels=(8, 8),
+        down_block_types=("DownEncoderBlock2D",) * 2,
+        up_block_types=("UpDecoderBlock2D",) * 2,
+        latent_channels=4,
+        norm_num_groups=4,
+    )
+    tokenizer = clip_tokenizer(16)
+    text_config = CLIPTextConfig(
+        vocab_size=len(tokenizer),
+        hidden_size=16,
+        intermediate_size=32,
+        num_attention_heads=2,
+        num_hidden_layers=1,
+        max_position_embeddings=16,
+        bos_token_id=tokenizer.bos_token_id,
+        eos_token_id=tokenizer.eos_token_id,
+        pad_token_id=tokenizer.pad_token_id,
+    )
+    return StableDiffusionInpaintPipeline(
+        vae=vae,
+        text_encoder=CLIPTextModel(text_config),
+        tokenizer=tokenizer,
+        unet=unet,
+        scheduler=DDIMScheduler(num_train_timesteps=100, steps_offset=1),
+        safety_checker=None,
+        feature_extractor=None,
+        requires_safety_checker=False,
+    )
+
+
+def random_model_stages(owlv2: Path, sam: Path) -> list[dict]:
+    """detect (tiny OWLv2) + segment (tiny SAM) configured for random weights: every box scores,
+    so keep one per category; random SAM masks are huge, so keep them all."""
+    return [
+        {"stage": "detect", "backend": "owlv2", "model": str(owlv2), "score_threshold": 0.0, "max_per_category": 1},
+        {"stage": "segment", "backend": "sam", "model": str(sam), "max_fraction": 1.0},
+    ]
