@@ -1,24 +1,30 @@
-# Training data for the real result in the README: CLIP-UNet (small encoder) trained on 28 rooms,
-# evaluated on 8 held-out rooms (the val split is by scene: no room is in both). Polar views
-# around every object (2% coverage, so small objects such as books and vases are seen too) plus
-# random views from a frontier-exploration run per room (the object anywhere, or out of view).
-# About 5 minutes on 2 cores; then `spfactory train recipes/train-sim.yaml`.
+# Training data for the README's learned result: 40 procedural homes of 2-3 rooms (32 train,
+# 8 held out for val: the split is by scene, no home is in both), 160x120.
+# - polar views around every object, aimed so the object lands anywhere in the frame
+#   (aim_spread 0.8), not in the middle: a model cannot score by painting the centre;
+# - robot-eye views from 2 frontier-exploration runs per home, 60 frames each, asked about the
+#   categories the frame shows first (prefer_in_view), so that these views are about a third of
+#   the data; a frame that shows none of the category is kept: its target is every valid surface
+#   in view.
+# Every instance of the asked category is hidden in every view. About 6 minutes on 2 cores;
+# then `spfactory train recipes/train-sim.yaml`. (The paper's cameras: polar.aim_spread 0.)
 name: sim-train
-description: Polar and frontier views of 8 objects in each of 36 simulated rooms (28 train, 8 val), 160x120.
+description: Off-centre polar and robot-eye frontier views of 40 simulated homes (32 train, 8 val), 160x120.
 seed: 1
 output: out/sim-train
 categories: [cushion, potted plant, book, vase, alarm clock, laptop, table lamp, toaster, trash can]
-shards: {max_samples: 200, max_megabytes: 256}
+shards: {max_samples: 500, max_megabytes: 256}
 executor: {kind: local, workers: 2}
 source:
   kind: sim_rooms
-  scenes: 36
+  scenes: 40
   val_scenes: 8
-  objects_per_scene: 8
+  objects_per_scene: 10
+  rooms: [2, 3]
 stages:
   - stage: render_views
     width: 160
     height: 120
     fov_deg: 60
-    polar: {radii: [0.5, 1.0, 1.5, 2.0], theta_step_deg: 20, min_coverage: 0.02}
-    frontier: {runs: 1, frames: 30, categories_per_frame: 1}
+    polar: {radii: [0.75, 1.5], theta_step_deg: 45, min_coverage: 0.01, aim_spread: 0.8}
+    frontier: {runs: 2, frames: 60, categories_per_frame: 2, prefer_in_view: true}

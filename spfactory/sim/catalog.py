@@ -19,12 +19,17 @@ Table 5 lists, per object category, the receptacles the paper found such objects
 Table 6 the receptacles an LLM proposed for the Prior+Detector baseline. Both are kept
 verbatim (row order kept, synonyms mapped to one canonical name through
 `RECEPTACLE_ALIASES`, duplicates dropped) as `TABLE5_RECEPTACLES` and `TABLE6_RECEPTACLES`.
-`VALID_RECEPTACLES` is their union: what the simulator places objects on and what the labels
-count as valid. Two entries are not receptacles the simulator builds:
-- "balcony" (Table 6, potted plant) is outdoors: rooms here are closed indoor rooms, so it
-  stays in TABLE6_RECEPTACLES but not in VALID_RECEPTACLES;
-- Table 6's trash-can row names rooms, not receptacles: it is `TRASH_CAN_ROOMS` (the room
-  types that get trash cans); trash cans stand on the floor (`FLOOR`), and Table 5 has none.
+
+`VALID_RECEPTACLES` is the one table of where objects belong, for the whole project: what the
+simulator places objects on, what its placement labels count as valid, what the metrics
+(RSP/RSR) and the embodied success check count. It is Table 5, because Table 5 is where such
+objects are in the paper's data, while Table 6 is one baseline's guess (an LLM's): scoring
+against Table 6, or placing on it, would grade the data by the baseline's prior. Two readings:
+- the paper's "Shelf"/"Shelves" includes the simulator's bookshelves (`SHELF_KINDS`);
+- trash cans stand on the floor (`FLOOR`): Table 5 has none, and Table 6's trash-can row names
+  rooms, not receptacles: it is `TRASH_CAN_ROOMS` (the room types that get trash cans).
+Table 6's entries outside Table 5 (window sill, mantle, bench, end table, pantry, ...) are
+built as furniture all the same: surfaces where nothing of these categories belongs.
 Canonical receptacle names are the keys of RECEPTACLE_CATEGORIES; `canonical_receptacle`
 maps any name (also the category names of loaded scenes such as HSSD's) to one of them.
 """
@@ -426,16 +431,16 @@ TABLE6_RECEPTACLES: dict[str, tuple[str, ...]] = {
 TRASH_CAN_ROOMS: tuple[str, ...] = ("kitchen", "bathroom", "bedroom", "office")  # Table 6's trash-can row
 
 
-def _union(category: str) -> tuple[str, ...]:
-    names = dict.fromkeys(TABLE5_RECEPTACLES[category] + TABLE6_RECEPTACLES[category])
-    return tuple(n for n in names if n not in OUTDOOR_RECEPTACLES)
+SHELF_KINDS = ("shelf", "bookshelf")  # the paper's "Shelf" / "Shelves": any shelf
 
 
-# What the simulator places each object category on (and labels as valid): Tables 5 and 6
-# together, without the balcony; trash cans on the floor.
-VALID_RECEPTACLES: dict[str, tuple[str, ...]] = {
-    category: (_union(category) or (FLOOR,)) for category in OBJECT_CATEGORIES
-}
+def _belongs_on(category: str) -> tuple[str, ...]:
+    names = [kind for name in TABLE5_RECEPTACLES[category] for kind in (SHELF_KINDS if name == "shelf" else (name,))]
+    return tuple(names) or (FLOOR,)
+
+
+# The one table of where each object category belongs (see the module docs): Table 5.
+VALID_RECEPTACLES: dict[str, tuple[str, ...]] = {category: _belongs_on(category) for category in OBJECT_CATEGORIES}
 
 
 @dataclass(frozen=True)

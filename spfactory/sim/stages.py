@@ -2,11 +2,14 @@
 
 One task = one scene (from a scene source, `spfactory.sim.sources`); its one item names the
 scene. The stage builds and settles the scene once, then renders
-- polar views: cameras on circles around each object, looking at it (kept when the object
-  covers >= min_coverage of the frame); the object alone is hidden;
+- polar views: cameras on circles around each object, aimed at a point near it so that the
+  object lands anywhere in the frame (`aim_spread`; 0 is the paper's camera, looking at the
+  object's centroid, which puts every target in the middle of the picture); kept when the object
+  covers >= min_coverage of the frame;
 - frontier views: frames sampled from runs of a frontier-exploration robot (no coverage
-  filter); per frame and category, all objects of the category are hidden, so the target is
-  where they were (empty when none is in sight).
+  filter).
+In every view, all objects of the category asked about are hidden, so the target is where they
+were (a frontier frame may show none of them: its target is then empty).
 """
 
 from __future__ import annotations
@@ -38,10 +41,11 @@ from spfactory.sim.scene import (
     scene_rng,
 )
 from spfactory.sim.sources import SceneLoadError, scene_source
-from spfactory.sim.viewpoints import camera_inside_free_space, look_at, polar_viewpoints
+from spfactory.sim.viewpoints import aim_off_centre, camera_inside_free_space, look_at, polar_viewpoints
 from spfactory.sim.world import SimWorld
 
 MIN_OTHER_PIXELS = 64  # other objects smaller than this in a view are not recorded
+MIN_IN_VIEW_PIXELS = 16  # prefer_in_view: a category shows when its objects cover this many pixels
 
 
 class PolarViews(Params):
@@ -53,6 +57,13 @@ class PolarViews(Params):
         None, gt=0, description="camera height above the floor, m; default: 0.5 m above the object"
     )
     min_coverage: float = Field(0.05, ge=0, le=1, description="keep views where the object covers this share")
+    aim_spread: float = Field(
+        0.8,
+        ge=0,
+        le=1,
+        description="where the object's centroid lands: uniform over this share of the frame's width and height, "
+        "centred (0: the paper's cameras, looking at the centroid, so every target is in the middle)",
+    )
 
     @model_validator(mode="after")
     def _distinct_views(self):
@@ -69,6 +80,11 @@ class FrontierViews(Params):
     target_coverage: float = Field(0.9, gt=0, le=1, description="a run explores until it has seen this share")
     categories_per_frame: int | None = Field(
         None, ge=1, description="samples per frame, one per category present in the scene; null: all of them"
+    )
+    prefer_in_view: bool = Field(
+        False,
+        description="with categories_per_frame, take the categories the frame shows first (robot-eye views "
+        "with the object in sight), then the others",
     )
     camera_height: float = Field(1.25, gt=0, description="head-camera height, m (a Stretch's is about 1.25)")
     tilt_deg: float = Field(-30.0, ge=-89, le=30, description="camera pitch, degrees (negative: looking down)")
@@ -178,6 +194,7 @@ class RenderViews(Stage):
     def _render_scene(self, scene: _Scene):
         rng = scene_rng(scene.spec.scene_id, self.recipe.seed, stream=1)  # stream 0 laid the scene out
         if self.params.polar is not None:
+            aims = scene_rng(scene.spec.scene_id, self.recipe.seed, stream=3)  # 2 chose the number of rooms
             for obj in scene.spec.objects:
                 if obj.category not in self.recipe.categories:
                     continue
@@ -185,20 +202,27 @@ class RenderViews(Stage):
                 if scene.unsettled[obj.id]:
                     yield Reject(key, f"object did not come to rest: {scene.unsettled[obj.id]}")
                     continue
-                yield from self._polar_views(scene, obj, key)
+                yield from self._polar_views(scene, obj, key, aims)
         if self.params.frontier is not None:
             yield from self._frontier_views(scene, rng)
 
     # -- viewpoints -----------------------------------------------------------------------------
 
-    def _polar_views(self, scene: _Scene, obj: ObjectSpec, key: str):
+    def _polar_views(self, scene: _Scene, obj: ObjectSpec, key: str, aims: np.random.Generator):
         p = self.params.polar
         pose = scene.world.object_pose(obj.id)
         centroid = pose[:3, 3] + [0.0, 0.0, obj.size[2] / 2]
+        # every instance of the category, the one looked at first (the sample's objects[0])
+        hidden = (obj, *(o for o in scene.spec.objects if o.category == obj.category and o.id != obj.id))
         kept = 0
         for r, theta, camera in polar_viewpoints(centroid, p.radii, p.theta_step_deg, p.camera_height):
+            offset = aims.uniform(-p.aim_spread, p.aim_spread, 2)  # drawn for every candidate: reruns repeat
             if not camera_inside_free_space(camera[:3, 3], scene.spec):
                 continue
+            if p.aim_spread > 0:
+                camera = aim_off_centre(
+                    camera, centroid, offset, self.params.fov_deg, self.params.width / self.params.height
+                )
             start = time.perf_counter()
             labels = scene.world.render(camera, outputs=["label"])["label"]
             self.timings["render"] += time.perf_counter() - start
@@ -206,7 +230,9 @@ class RenderViews(Stage):
             if coverage < p.min_coverage or coverage == 0:
                 continue
             viewpoint = {"sampler": "polar", "object_id": obj.id, "r": r, "theta_deg": theta}
-            view = _View(f"{key}-r{round(r * 100):03d}-t{round(theta):03d}", camera, obj.category, (obj,), viewpoint)
+            if p.aim_spread > 0:
+                viewpoint["aim_offset"] = [round(float(v), 4) for v in offset]
+            view = _View(f"{key}-r{round(r * 100):03d}-t{round(theta):03d}", camera, obj.category, hidden, viewpoint)
             kept += 1
             yield self._sample(scene, view, labels)
         if kept == 0:
@@ -243,9 +269,11 @@ class RenderViews(Stage):
             for frame_index, (step, (fx, fy, yaw)) in enumerate(frames):
                 tilt = p.tilt_deg + float(rng.uniform(-p.tilt_jitter_deg, p.tilt_jitter_deg))
                 camera = _head_camera(fx, fy, yaw, p.camera_height, tilt)
-                categories = sorted(by_category)
-                if p.categories_per_frame is not None and p.categories_per_frame < len(categories):
-                    categories = sorted(rng.choice(categories, p.categories_per_frame, replace=False).tolist())
+                render_start = time.perf_counter()
+                seen_labels = scene.world.render(camera, outputs=["label"])["label"]
+                seen_rgb = scene.world.read(["rgb"])["rgb"]
+                self.timings["render"] += time.perf_counter() - render_start
+                categories = self._frame_categories(by_category, seen_labels, rng)
                 viewpoint = {
                     "sampler": "frontier",
                     "run": run,
@@ -255,14 +283,24 @@ class RenderViews(Stage):
                     "tilt_deg": tilt,
                     "run_coverage": float(trajectory.coverage),
                 }
-                render_start = time.perf_counter()
-                seen_labels = scene.world.render(camera, outputs=["label"])["label"]
-                seen_rgb = scene.world.read(["rgb"])["rgb"]
-                self.timings["render"] += time.perf_counter() - render_start
                 for category in categories:
                     key = f"{scene_id}-f{run}-{frame_index:03d}-{_slug(category)}"
                     view = _View(key, camera, category, tuple(by_category[category]), viewpoint)
                     yield self._sample(scene, view, seen_labels, seen_rgb)
+
+    def _frame_categories(self, by_category: dict, seen_labels: np.ndarray, rng: np.random.Generator) -> list[str]:
+        """The categories a frontier frame is asked about: all, or `categories_per_frame` drawn at
+        random (with `prefer_in_view`, from those the frame shows first)."""
+        p = self.params.frontier
+        categories = sorted(by_category)
+        count = p.categories_per_frame
+        if count is None or count >= len(categories):
+            return categories
+        order = [str(c) for c in rng.permutation(categories)]
+        if p.prefer_in_view:
+            pixels = {c: sum(int((seen_labels == object_label(o.id)).sum()) for o in by_category[c]) for c in order}
+            order.sort(key=lambda c: pixels[c] < MIN_IN_VIEW_PIXELS)  # stable: in-view ones first, drawn order kept
+        return sorted(order[:count])
 
     # -- one sample -----------------------------------------------------------------------------
 

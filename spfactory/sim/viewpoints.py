@@ -74,3 +74,25 @@ def camera_inside_free_space(position: Sequence[float], spec: SceneSpec, margin:
         return True
     inside = np.all((p > boxes[:, 0] - margin) & (p < boxes[:, 1] + margin), axis=1)
     return not bool(inside.any())
+
+
+def aim_off_centre(
+    pose: np.ndarray, target: Sequence[float], offset: Sequence[float], fov_deg: float, aspect: float
+) -> np.ndarray:
+    """The camera at `pose`'s position turned so that `target` appears off the image centre:
+    `offset` (x right, y down) in [-1, 1] is where, as a share of the half-frame (1 = the edge).
+
+    Turning right moves a point left in the picture, so the camera turns away from the offset;
+    it keeps no roll (as look_at). Yaw and pitch are set separately, so the point lands near,
+    not exactly at, the asked position when the camera looks steeply up or down."""
+    eye = pose[:3, 3]
+    direction = np.asarray(target, np.float64) - eye
+    yaw = np.arctan2(direction[1], direction[0])
+    pitch = np.arctan2(direction[2], np.linalg.norm(direction[:2]))
+    half_v = np.deg2rad(fov_deg) / 2
+    half_h = np.arctan(np.tan(half_v) * aspect)
+    yaw += np.arctan(offset[0] * np.tan(half_h))  # yaw counter-clockwise from above: the point goes right
+    pitch += np.arctan(offset[1] * np.tan(half_v))  # look up: the point goes down
+    pitch = float(np.clip(pitch, np.deg2rad(-85), np.deg2rad(85)))
+    forward = np.array([np.cos(yaw) * np.cos(pitch), np.sin(yaw) * np.cos(pitch), np.sin(pitch)])
+    return look_at(eye, eye + forward)

@@ -1,7 +1,9 @@
 """The paper's training augmentations (flip, affine, blur, noise, colour jitter) on uint8 numpy
-images, with OpenCV (torchvision does not work beside this torch build).
+images, with OpenCV (torchvision does not work beside this torch build), plus a large random
+crop: a zoom into any part of the picture, so that where a target lies in the frame says nothing
+about where it belongs (object-centred views put it in the middle).
 
-Geometric ones (flip, affine) move the image and every mask together: the image with linear
+Geometric ones (crop, flip, affine) move the image and every mask together: the image with linear
 interpolation, masks with nearest-neighbour, both with 0 outside the source. Photometric ones
 touch only the image."""
 
@@ -27,6 +29,19 @@ class AffineConfig(Params):
         return self
 
 
+class CropConfig(Params):
+    p: float = Field(0.0, ge=0, le=1, description="probability of a random crop, resized back to the full size")
+    scale: list[float] = Field(
+        [0.4, 1.0], min_length=2, max_length=2, description="the crop's side, a share of the image's, from [min, max]"
+    )
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if not 0 < self.scale[0] <= self.scale[1] <= 1:
+            raise ValueError(f"scale must be [min, max] with 0 < min <= max <= 1, got {self.scale}")
+        return self
+
+
 class BlurConfig(Params):
     p: float = Field(0.2, ge=0, le=1, description="probability of a Gaussian blur")
     sigma: list[float] = Field(
@@ -48,6 +63,7 @@ class JitterConfig(Params):
 
 
 class AugmentConfig(Params):
+    crop: CropConfig = CropConfig()
     hflip: float = Field(0.5, ge=0, le=1, description="probability of a horizontal flip")
     affine: AffineConfig = AffineConfig()
     blur: BlurConfig = BlurConfig()
@@ -59,6 +75,8 @@ def augment(
     image: np.ndarray, masks: list[np.ndarray], config: AugmentConfig, rng: np.random.Generator
 ) -> tuple[np.ndarray, list[np.ndarray]]:
     """One random draw of every augmentation: (H, W, 3) uint8 image and (H, W) masks -> the same shapes."""
+    if rng.random() < config.crop.p:
+        image, masks = random_crop(image, masks, config.crop, rng)
     if rng.random() < config.hflip:
         image, masks = image[:, ::-1], [m[:, ::-1] for m in masks]
     if rng.random() < config.affine.p:
@@ -74,6 +92,28 @@ def augment(
         noise = rng.normal(0.0, config.noise.std * 255, image.shape)
         image = np.clip(image + noise, 0, 255).astype(np.uint8)
     return image, masks
+
+
+def random_crop(
+    image: np.ndarray, masks: list[np.ndarray], config: CropConfig, rng: np.random.Generator
+) -> tuple[np.ndarray, list[np.ndarray]]:
+    """A crop of the image's aspect, its side drawn from `scale`, anywhere in the picture, resized
+    back to the image's size (image bilinear, masks nearest-neighbour)."""
+    height, width = image.shape[:2]
+    side = rng.uniform(*config.scale)
+    w, h = max(1, round(width * side)), max(1, round(height * side))
+    x0, y0 = int(rng.integers(0, width - w + 1)), int(rng.integers(0, height - h + 1))
+    image = cv2.resize(
+        np.ascontiguousarray(image[y0 : y0 + h, x0 : x0 + w]), (width, height), interpolation=cv2.INTER_LINEAR
+    )
+    masks = [resize_mask(m[y0 : y0 + h, x0 : x0 + w], (width, height)) for m in masks]
+    return image, masks
+
+
+def resize_mask(mask: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """To (width, height), nearest-neighbour: labels stay labels, bool and uint16 keep their type."""
+    source = np.ascontiguousarray(mask.view(np.uint8) if mask.dtype == bool else mask)
+    return cv2.resize(source, size, interpolation=cv2.INTER_NEAREST).astype(mask.dtype)
 
 
 def affine_matrix(width: int, height: int, angle: float, scale: float, shift: tuple[float, float]) -> np.ndarray:

@@ -19,10 +19,11 @@ import torch
 import webdataset as wds
 
 from spfactory.data import SPDataset, decode_sample
-from spfactory.train.augment import AugmentConfig, augment
+from spfactory.data.targets import TARGET_KINDS, target_of
+from spfactory.train.augment import AugmentConfig, augment, resize_mask
 
 # files a training step never reads: not decoded
-TRAIN_UNUSED = ("orig.jpg", "depth.png", "receptacles.png", "surface.png")
+TRAIN_UNUSED = ("orig.jpg", "depth.png", "receptacles.png", "surface.png", "reachable.png")
 
 
 class Skipped(NamedTuple):
@@ -106,23 +107,22 @@ def resize(image: np.ndarray, masks: list[np.ndarray], size: list[int] | None) -
     height, width = size
     shrink = height < image.shape[0]
     image = cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
-    masks = [
-        cv2.resize(m.view(np.uint8) if m.dtype == bool else m, (width, height), interpolation=cv2.INTER_NEAREST).astype(
-            m.dtype
-        )
-        for m in masks
-    ]
-    return image, masks
+    return image, [resize_mask(m, (width, height)) for m in masks]
 
 
 class TrainTransform:
-    """Resize to the model's input size, augment; uint8 tensors (cheap to send from workers)."""
+    """Pick the target, resize to the model's input size, augment; uint8 tensors (cheap to send
+    from workers). `target` is a target kind or {kind: weight}: each sample draws one kind."""
 
-    def __init__(self, size: list[int] | None, config: AugmentConfig | None):
+    def __init__(self, size: list[int] | None, config: AugmentConfig | None, target: str | dict[str, float] = "object"):
         self.size, self.config = size, config
+        weights = {target: 1.0} if isinstance(target, str) else {k: float(w) for k, w in target.items() if w > 0}
+        self.kinds = [k for k in TARGET_KINDS if k in weights]
+        self.chances = np.array([weights[k] for k in self.kinds]) / sum(weights.values())
 
     def __call__(self, sample: dict, rng: np.random.Generator) -> dict:
-        image, (target,) = resize(sample["image"], [sample["target"]], self.size)
+        kind = self.kinds[0] if len(self.kinds) == 1 else self.kinds[rng.choice(len(self.kinds), p=self.chances)]
+        image, (target,) = resize(sample["image"], [target_of(sample, kind)], self.size)
         if self.config is not None:
             image, (target,) = augment(image, [target], self.config, rng)
         return {

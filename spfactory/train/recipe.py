@@ -8,6 +8,7 @@ from typing import Literal
 from pydantic import Field, model_validator
 
 from spfactory.core.recipe import Params, read_recipe_yaml, validate_model
+from spfactory.data.targets import TargetKind
 from spfactory.model.config import ModelConfig
 from spfactory.train.augment import AugmentConfig
 
@@ -22,6 +23,20 @@ class DataConfig(Params):
     workers: int = Field(2, ge=0, description="DataLoader worker processes decoding and augmenting (0: in this one)")
     shuffle_buffer: int = Field(256, ge=1, description="samples held for in-stream shuffling")
     val_batches: int = Field(20, ge=1, description="validation batches per evaluation")
+    target: TargetKind | dict[TargetKind, float] = Field(
+        "object",
+        description="what the model learns to predict: object (the paper's: the hidden object's mask; where it is out "
+        "of view, every valid surface in view), placement (every valid surface for the category), geometry (where its "
+        "footprint fits), or {kind: weight} to draw one kind per sample",
+    )
+
+    @model_validator(mode="after")
+    def _some_target(self):
+        if isinstance(self.target, dict) and (
+            any(w < 0 for w in self.target.values()) or not sum(self.target.values())
+        ):
+            raise ValueError(f"target weights must be >= 0 and not all 0, got {self.target}")
+        return self
 
 
 class LossConfig(Params):

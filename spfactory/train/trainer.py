@@ -175,7 +175,8 @@ class Trainer:
             )
         except FileNotFoundError as error:
             raise TrainError(f"data: {error}") from None
-        transform = TrainTransform(self.recipe.model.input_size, self.recipe.augment if training else None)
+        augment = self.recipe.augment if training else None
+        transform = TrainTransform(self.recipe.model.input_size, augment, self.recipe.data.target)
         return Samples(source, transform, drop=TRAIN_UNUSED)
 
     def _loader(self, dataset: Samples) -> torch.utils.data.DataLoader:

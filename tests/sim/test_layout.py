@@ -125,24 +125,17 @@ def test_tables_are_the_papers_rows_in_canonical_names():
     assert set(TABLE5_RECEPTACLES) == set(TABLE6_RECEPTACLES) == set(OBJECT_CATEGORIES)
 
 
-def test_valid_receptacles_are_the_union_without_the_balcony():
+def test_valid_receptacles_are_table5_with_bookshelves_as_shelves():
     assert VALID_RECEPTACLES["potted plant"] == (
         "coffee table",
         "table",
         "chest of drawers",
         "shelf",
+        "bookshelf",
         "kitchen counter",
-        "window sill",
     )
-    assert VALID_RECEPTACLES["vase"] == (
-        "coffee table",
-        "table",
-        "chest of drawers",
-        "shelf",
-        "kitchen counter",
-        "mantle",
-        "window sill",
-    )
+    assert VALID_RECEPTACLES["laptop"] == ("bed", "desk", "coffee table", "table")
+    assert "mantle" not in VALID_RECEPTACLES["vase"]  # Table 6 only: the LLM's guess, not the data
     assert VALID_RECEPTACLES["trash can"] == (FLOOR,)
     named = {r for row in (*TABLE5_RECEPTACLES.values(), *TABLE6_RECEPTACLES.values()) for r in row}
     assert named - set(RECEPTACLE_CATEGORIES) == {"balcony"}
@@ -450,7 +443,8 @@ def test_room_types_are_drawn_where_the_categories_fit():
         "kitchen"
     }
     spec = generate_scene("draw-0", 0, num_objects=4, categories=("toaster",))
-    assert [o.category for o in spec.objects] == ["toaster"] * 4
+    placed = [o.category for o in spec.objects]  # toasters go on kitchen counters only (Table 5)
+    assert 2 <= len(placed) <= 4 and set(placed) == {"toaster"}
     assert generate_scene("draw-1", 0, room_type_weights={"office": 1.0}).room_type == "office"
     with pytest.raises(ValueError, match="no place"):
         generate_scene("draw-0", 0, categories=("toaster",), room_type="bedroom")

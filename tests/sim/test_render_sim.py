@@ -258,3 +258,42 @@ def test_frontier_views_keep_every_frame_and_record_the_coverage_reached(frontie
     assert any(not s["target"].any() for s in frontier_samples)
     frames = {(s["meta"]["source"]["uri"], s["meta"]["source"]["viewpoint"]["frame"]) for s in frontier_samples}
     assert len(frames) == len(frontier_samples)  # one category per frame in this recipe
+
+
+def test_polar_views_hide_every_instance_and_put_the_object_anywhere_in_the_frame(sim_run, sim_samples):
+    errors = []
+    for sample in sim_samples:
+        others = sample["meta"]["extra"]["other_objects"]
+        assert all(o["category"] != sample["category"] for o in others), "another instance stayed in view"
+        assert sample["objects"][0]["category"] == sample["category"]
+        # the camera was aimed so that the object's centre lands at the recorded offset (share of the half-frame)
+        x0, y0, x1, y1 = sample["objects"][0]["bbox"]
+        width, height = sample["meta"]["width"], sample["meta"]["height"]
+        centre = np.array([(x0 + x1) / width - 1, (y0 + y1) / height - 1])
+        errors.append(np.abs(centre - sample["meta"]["source"]["viewpoint"]["aim_offset"]).max())
+    assert np.quantile(errors, 0.8) < 0.3, "targets land where the cameras were aimed (up to the box's cut at the edge)"
+    targets = json.loads((sim_run / "stats.json").read_text())["targets"]
+    assert targets["objects"] >= len(sim_samples) and sum(map(sum, targets["centroids"])) == targets["objects"]
+    assert targets["centre_share"] < 0.25, "target centres spread over the frame, not in the middle"
+
+
+def test_frames_are_asked_about_the_categories_they_show_first():
+    from types import SimpleNamespace
+
+    from spfactory.sim.scene import object_label
+    from spfactory.sim.stages import RenderViews, ViewsParams
+
+    labels = np.zeros((20, 20), np.int32)
+    labels[:5, :5] = object_label(3)  # 25 pixels of the vase (object 3): in view
+    labels[10, 10] = object_label(1)  # one pixel of a cushion: a speck, not in view
+    by_category = {c: [SimpleNamespace(id=i)] for i, c in ((1, "cushion"), (2, "laptop"), (3, "vase"), (4, "book"))}
+    frontier = {"categories_per_frame": 1, "prefer_in_view": True}
+    stage = RenderViews(ViewsParams(frontier=frontier), recipe=None)
+    for seed in range(5):
+        assert stage._frame_categories(by_category, labels, np.random.default_rng(seed)) == ["vase"]
+    stage.params.frontier.categories_per_frame = 2
+    drawn = {tuple(stage._frame_categories(by_category, labels, np.random.default_rng(s))) for s in range(20)}
+    assert all("vase" in pair and len(pair) == 2 for pair in drawn) and len(drawn) >= 2
+    stage.params.frontier.prefer_in_view = False
+    drawn = {tuple(stage._frame_categories(by_category, labels, np.random.default_rng(s))) for s in range(20)}
+    assert any("vase" not in pair for pair in drawn)

@@ -73,3 +73,21 @@ def test_jitter_at_zero_strength_is_the_identity_and_draws_repeat_with_the_seed(
     first = augment(image, [image[..., 0] > 100], config, np.random.default_rng(7))
     second = augment(image, [image[..., 0] > 100], config, np.random.default_rng(7))
     assert np.array_equal(first[0], second[0]) and np.array_equal(first[1][0], second[1][0])
+
+
+def test_crop_zooms_into_any_part_and_moves_image_and_masks_together():
+    image, mask = painted()
+    config = AugmentConfig(**{**OFF, "crop": {"p": 1.0, "scale": [0.5, 0.5]}})
+    centres = set()
+    for seed in range(8):
+        out, (cropped,) = augment(image, [mask], config, np.random.default_rng(seed))
+        assert out.shape == image.shape and cropped.shape == mask.shape and cropped.dtype == bool
+        assert np.array_equal(out[..., 0] > 127, cropped)  # nearest and linear agree on a 2x zoom of blocks
+        if cropped.any():
+            assert cropped.sum() <= 4 * mask.sum() + 8  # a half-side crop enlarges by 2 in each direction
+            ys, xs = np.nonzero(cropped)
+            centres.add((round(xs.mean() / 8), round(ys.mean() / 8)))
+    assert len(centres) >= 3, "the crops land in different places"
+    whole = AugmentConfig(**{**OFF, "crop": {"p": 1.0, "scale": [1.0, 1.0]}})
+    out, (same,) = augment(image, [mask], whole, np.random.default_rng(0))
+    assert np.array_equal(out, image) and np.array_equal(same, mask)

@@ -74,3 +74,30 @@ def test_augmentations_repeat_with_the_seed_and_epoch(tmp_path):
     first, again, other = targets(0), targets(0), targets(1)
     assert all(np.array_equal(a, b) for a, b in zip(first, again))
     assert not all(np.array_equal(a, b) for a, b in zip(first, other))
+
+
+def test_the_recipe_chooses_the_target_and_out_of_view_frames_learn_the_valid_surfaces():
+    objects, placement, geometry = (box(SHAPE, 10, 14, 20, 24), box(SHAPE, 12, 20, 0, 48), box(SHAPE, 12, 20, 8, 40))
+    sample = {
+        "key": "k",
+        "image": np.zeros((*SHAPE, 3), np.uint8),
+        "category": "vase",
+        "target": objects,
+        "placement": placement,
+        "geometry": geometry,
+    }
+    rng = np.random.default_rng(0)
+
+    def target(kind, of=sample):
+        return TrainTransform(None, None, kind)(of, rng)["target"][0].numpy().astype(bool)
+
+    assert np.array_equal(target("object"), objects)
+    assert np.array_equal(target("placement"), placement | objects)
+    assert np.array_equal(target("geometry"), geometry | objects)
+    out_of_view = {**sample, "target": np.zeros(SHAPE, bool)}
+    assert np.array_equal(target("object", out_of_view), placement)  # not "no place": the surfaces in view
+    real = {**sample, "placement": None, "geometry": None}  # real images have the object's mask only
+    assert np.array_equal(target("placement", real), objects)
+    mixed = TrainTransform(None, None, {"object": 1.0, "placement": 3.0})
+    kinds = [mixed(sample, rng)["target"].sum().item() == objects.sum() for _ in range(400)]
+    assert 0.18 < np.mean(kinds) < 0.32  # object drawn with chance 1/4
