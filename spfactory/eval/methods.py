@@ -12,7 +12,9 @@ Params, picked by `method:`.
                    upward-facing surfaces when the sample has them (`surfaces_only`).
 - vlm:             the LLaVA or GPT-4V prompt through an OpenAI-compatible chat API; boxes -> mask.
 - empty, full, surfaces: nothing; the whole image; every upward-facing pixel.
-- centre:          a centred ellipse (the viewpoint bias of object-centred views)."""
+- centre:          a centred ellipse (the viewpoint bias of object-centred views).
+- target:          the SP target itself (`target_of(sample, "object")`): the metrics' self-check,
+                   which every eval report shows first (it must score TrP 100)."""
 
 from __future__ import annotations
 
@@ -26,6 +28,7 @@ import torch.nn.functional as F
 from pydantic import Field
 
 from spfactory.core.recipe import Params
+from spfactory.data.targets import target_of
 from spfactory.eval.priors import TABLES, PriorTable, canonical, valid_receptacles
 from spfactory.eval.vlm import ChatClient, VLMError, boxes_to_mask, parse_boxes, prompt_for
 
@@ -295,6 +298,15 @@ class Surfaces(Empty):
         return out
 
 
+class Target(Empty):
+    """The scored target as the prediction: whatever the metrics do, it must score TrP 100."""
+
+    default_label = "Ground truth (the target as prediction)"
+
+    def predict(self, samples: list[dict]) -> list[np.ndarray]:
+        return [target_of(s, "object") for s in samples]
+
+
 class CentreParams(Params):
     fraction: float = Field(0.1, gt=0, le=1, description="the ellipse's share of the image")
     label: str | None = Field(None, description="the report's name for this method")
@@ -302,7 +314,9 @@ class CentreParams(Params):
 
 class Centre:
     """A centred ellipse with the image's aspect: what a model that only learned where polar
-    views put the object (in the middle) would predict. It measures the viewpoint bias."""
+    views put the object (in the middle) would predict. It measures the viewpoint bias. Its size
+    is the recipe's `fraction` (5% in recipes/eval-sim*.yaml), fixed in advance: nothing here or in
+    the report tunes it on the evaluated data."""
 
     default_label = "Centre ellipse"
 
@@ -330,7 +344,9 @@ METHODS = {
     "full": (TrivialParams, Full),
     "surfaces": (TrivialParams, Surfaces),
     "centre": (CentreParams, Centre),
+    "target": (TrivialParams, Target),
 }
+GROUND_TRUTH = "target"  # the method every report starts with (spfactory/eval/report.py)
 
 
 def build_method(params) -> object:

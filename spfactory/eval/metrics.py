@@ -3,8 +3,11 @@
 Semantic precision and recall of a predicted binary mask A against a labelled map T (0 = no
 label, labels 1..N):
 
-1. split A into 8-connected components; drop components smaller than `min_fraction` of the
-   image (0.5%: specks, not placements);
+1. split A into 8-connected components; ignore a component when it is smaller than
+   `min_fraction` of the image (0.5%: specks, not placements) AND smaller than the largest
+   connected piece of the target (`min_component_pixels`): at low resolution many real targets
+   are under 0.5% of the image (96 px at 160x120), and a prediction the size of the target must
+   count;
 2. a component covers label r when IoT = |C & (T = r)| / |C| > `iot_threshold` (0.5); a component
    that covers no label (it lies off T, or straddles labels) is one false positive;
 3. precision P = covered / (covered + false positives), where `covered` counts distinct labels;
@@ -17,8 +20,9 @@ Where this differs from the paper's public code (seeing_unseen/trainer/metrics.p
 - it tests `num_components - 1 == 0`, so a prediction of exactly ONE component scores P = R = 0;
   here one component is scored like any other, and the empty prediction is the special case;
 - it skips components whose overlap WITH T is under 0.5% of the image, so a component off T is
-  never a false positive; here the size test is on the component itself and a component off T
-  is a false positive;
+  never a false positive (and a target under 0.5% of the image can never be hit); here the size
+  test is on the component itself, against the smaller of 0.5% of the image and the target's
+  largest piece, and a component off T is a false positive;
 - it adds one false positive per (component, label) pair with IoT <= 0.5, so a component that
   covers its receptacle and spills a few pixels onto the next counts as both right and wrong;
   here each component is one verdict: it covers its best label or it is one false positive;
@@ -57,12 +61,30 @@ class SemanticScore:
         return self.covered / self.labels if self.labels else None
 
 
-def components(mask: np.ndarray, min_fraction: float = MIN_COMPONENT_FRACTION) -> tuple[np.ndarray, int]:
-    """8-connected components of a binary mask without the ones under `min_fraction` of the image:
-    (label image with 0 = background and 1..K = kept components, K)."""
+def _areas(mask: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
+    """8-connected components: (count with the background, label image, area of each label)."""
     count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    return count, labels, stats[:, cv2.CC_STAT_AREA]
+
+
+def min_component_pixels(target: np.ndarray, min_fraction: float = MIN_COMPONENT_FRACTION) -> float:
+    """The size under which a predicted component is ignored, for one sample: `min_fraction` of the
+    image, or the target's largest 8-connected piece where that is smaller (so a prediction the
+    size of the target always counts); the image share alone when the target is empty."""
+    share = min_fraction * target.size
+    count, _, areas = _areas(target)
+    return min(share, float(areas[1:].max())) if count > 1 else share
+
+
+def components(
+    mask: np.ndarray, min_fraction: float = MIN_COMPONENT_FRACTION, min_pixels: float | None = None
+) -> tuple[np.ndarray, int]:
+    """8-connected components of a binary mask without the ones under `min_pixels` (default:
+    `min_fraction` of the image): (label image with 0 = background and 1..K = kept components, K)."""
+    count, labels, areas = _areas(mask)
+    smallest = min_fraction * mask.size if min_pixels is None else min_pixels
     keep = np.zeros(count, np.int32)
-    big = [i for i in range(1, count) if stats[i, cv2.CC_STAT_AREA] >= min_fraction * mask.size]
+    big = [i for i in range(1, count) if areas[i] >= smallest]
     keep[big] = np.arange(1, len(big) + 1)
     return keep[labels], len(big)
 
@@ -72,11 +94,13 @@ def semantic_score(
     labels: np.ndarray,
     min_fraction: float = MIN_COMPONENT_FRACTION,
     iot_threshold: float = IOT_THRESHOLD,
+    min_pixels: float | None = None,
 ) -> SemanticScore:
-    """Score a binary prediction against a labelled map of the same shape (see the module docs)."""
+    """Score a binary prediction against a labelled map of the same shape (see the module docs).
+    `min_pixels` (from `min_component_pixels`) replaces the image-share rule of `min_fraction`."""
     if prediction.shape != labels.shape:
         raise ValueError(f"prediction {prediction.shape} and labels {labels.shape} differ in shape")
-    parts, count = components(prediction, min_fraction)
+    parts, count = components(prediction, min_fraction, min_pixels)
     ids, dense = np.unique(labels, return_inverse=True)  # dense: labels as 0..L-1 (0 = no label if present)
     dense = dense.reshape(labels.shape)
     n_ids = len(ids)
@@ -118,6 +142,21 @@ def pixel_score(prediction: np.ndarray, target: np.ndarray) -> PixelScore:
         precision=inter / predicted if predicted else 0.0,
         recall=inter / true if true else 1.0,
     )
+
+
+def mask_change(a: np.ndarray, b: np.ndarray) -> tuple[float | None, float | None]:
+    """How two masks of one image differ (the category swap): their IoU, None when both are empty,
+    and how far the mask moves, the distance between their centroids as a share of the image
+    diagonal, None unless both are non-empty."""
+    a, b = a.astype(bool), b.astype(bool)
+    union = int((a | b).sum())
+    if union == 0:
+        return None, None
+    iou = int((a & b).sum()) / union
+    if not a.any() or not b.any():
+        return iou, None
+    centres = [np.argwhere(mask).mean(0) for mask in (a, b)]
+    return iou, float(np.linalg.norm(centres[0] - centres[1]) / np.hypot(*a.shape))
 
 
 def receptacle_surface_map(receptacle_ids: np.ndarray, surface: np.ndarray, valid_ids: set[int]) -> np.ndarray:

@@ -27,7 +27,8 @@ class MetricsConfig(Params):
         MIN_COMPONENT_FRACTION,
         ge=0,
         lt=1,
-        description="ignore predicted components smaller than this share of the image",
+        description="ignore a predicted component smaller than this share of the image and than the "
+        "target's largest connected piece",
     )
     iot_threshold: float = Field(IOT_THRESHOLD, gt=0, lt=1, description="a component covers a label when IoT > this")
 
@@ -37,12 +38,24 @@ class ExamplesConfig(Params):
     stride: int = Field(23, ge=1, description="after one example per category, take every stride-th sample")
 
 
+class CategorySwapConfig(Params):
+    samples: int = Field(
+        64,
+        ge=0,
+        description="ask each method for every category on the first this many samples (0: no category swap)",
+    )
+
+
+# method name -> its recipe entry's model (the method's Params plus `method: name`)
+METHOD_ENTRIES = {
+    name: create_model(f"{name}_method", __base__=params, method=(Literal[name], ...))
+    for name, (params, _) in METHODS.items()
+}
+
+
 def _method_union():
-    members = []
-    for name, (params, _) in METHODS.items():
-        model = create_model(f"{name}_method", __base__=params, method=(Literal[name], ...))
-        members.append(model)
-    return Annotated[Union[tuple(members)], Field(discriminator="method")]  # noqa: UP007 (built at run time)
+    members = tuple(METHOD_ENTRIES.values())
+    return Annotated[Union[members], Field(discriminator="method")]  # noqa: UP007 (built at run time)
 
 
 class EvalRecipe(Params):
@@ -59,6 +72,7 @@ class EvalRecipe(Params):
     data: EvalData
     metrics: MetricsConfig = MetricsConfig()
     examples: ExamplesConfig = ExamplesConfig()
+    category_swap: CategorySwapConfig = CategorySwapConfig()
     save_predictions: bool = Field(
         False,
         description="also write each sample's input (images/<key>.png) and every method's mask "

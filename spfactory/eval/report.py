@@ -1,31 +1,49 @@
-"""`spfactory eval`: score every method on the same samples; report.md, report.json, examples.png.
+"""`spfactory eval`: score every method on the same samples; report.md, report.json, examples.png,
+category_swap.png.
 
-Per sample (see spfactory/eval/metrics.py for the definitions):
-- TrP: semantic precision of the predicted mask A against the target (the removed object's mask);
+Per sample (see spfactory/eval/metrics.py for the definitions), against the SP target
+`target_of(sample, "object")` (the removed objects' mask; on a frame that shows none of them,
+every valid surface in view):
+- TrP: semantic precision of the predicted mask A against the target;
 - RSP, RSR: semantic precision / recall of A restricted to upward-facing surfaces against
   T = the instance map of the receptacles valid for the category (metrics.receptacles: appendix
   Table 5), restricted to upward-facing surfaces. Only for categories with valid receptacles
   (not trash cans: Table 5 lists none, the floor is not counted, appendix B.1) and samples
   with receptacle labels; RSR only where T has a receptacle (N > 0);
 - IoU, Dice, pixel precision and recall of A against the target.
-Each column is the mean over the samples where it is defined, in percent."""
+Each column is the mean over the samples where it is defined, in percent.
+
+Every report starts with the ground-truth row (method `target`: the target as the prediction),
+the metrics' self-check: it must score TrP 100. The category swap asks every method for each
+category on the same images and measures how much its mask changes between categories that
+belong on different receptacles (a method that ignores the category does not change at all)."""
 
 from __future__ import annotations
 
 import json
+import sys
 import time
 from collections import defaultdict
+from itertools import combinations
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from spfactory.data import SPDataset
-from spfactory.eval.methods import EvalError, build_method, method_label, upward_surface
-from spfactory.eval.metrics import pixel_score, receptacle_surface_map, semantic_score
+from spfactory.data.targets import target_of
+from spfactory.eval.methods import GROUND_TRUTH, EvalError, build_method, method_label, upward_surface
+from spfactory.eval.metrics import (
+    mask_change,
+    min_component_pixels,
+    pixel_score,
+    receptacle_surface_map,
+    semantic_score,
+)
 from spfactory.eval.predictions import PredictionWriter
 from spfactory.eval.priors import canonical, has_receptacles, valid_receptacles
-from spfactory.eval.recipe import EvalRecipe, MetricsConfig
+from spfactory.eval.recipe import METHOD_ENTRIES, EvalRecipe, MetricsConfig
+from spfactory.sim.catalog import OBJECT_CATEGORIES
 from spfactory.train.data import Samples, Skipped
 
 COLUMNS = ("trp", "rsp", "rsr", "iou", "dice", "precision", "recall")
@@ -42,13 +60,17 @@ BATCH = 32
 PREDICTION_COLOUR = np.array([40, 220, 255])  # cyan
 TARGET_COLOUR = np.array([255, 40, 40])  # red, as in spfactory show
 TILE_HEIGHT = 150
+LABEL_WIDTH = 130  # category_swap.png: the method names' column
+SELF_CHECK_TRP = 99.9  # the ground truth as prediction must score at least this TrP
+SWAP_PICTURES = 3  # samples drawn in category_swap.png
 
 
 def score_sample(prediction: np.ndarray, sample: dict, metrics: MetricsConfig) -> dict[str, float | None]:
     """Every column for one sample (None where it is not defined)."""
-    target = sample["target"]
-    options = {"min_fraction": metrics.min_component, "iot_threshold": metrics.iot_threshold}
-    trp = semantic_score(prediction, target.astype(np.int32), **options)
+    target = target_of(sample, "object")
+    threshold = metrics.iot_threshold
+    smallest = min_component_pixels(target, metrics.min_component)
+    trp = semantic_score(prediction, target.astype(np.int32), iot_threshold=threshold, min_pixels=smallest)
     pixels = pixel_score(prediction, target)
     row: dict[str, float | None] = {
         "trp": trp.precision,
@@ -66,22 +88,29 @@ def score_sample(prediction: np.ndarray, sample: dict, metrics: MetricsConfig) -
     valid = valid_receptacles(category, metrics.receptacles)
     ids = {r["id"] for r in sample["receptacles"] if canonical(r["category"]) in valid}
     labels = receptacle_surface_map(sample["receptacle_ids"], surface, ids)
-    receptacle = semantic_score(prediction & surface, labels, **options)
+    # components of A on upward surfaces are compared with the target restricted the same way
+    smallest = min_component_pixels(target & surface, metrics.min_component)
+    receptacle = semantic_score(prediction & surface, labels, iot_threshold=threshold, min_pixels=smallest)
     row["rsp"], row["rsr"] = receptacle.precision, receptacle.recall
     return row
 
 
 GROUPS = ("categories", "views")
+# the headline table's columns, in this order (other kinds of view follow, sorted)
+VIEWS = ("polar", "frontier, object in view", "frontier, object out of view")
 
 
 def groups_of(sample: dict) -> dict[str, str]:
-    """What the report breaks the scores down by: the category, and the kind of view (the
-    simulator's viewpoint sampler, e.g. polar views looking at the object or frontier views from
-    an exploring robot; "out of view" when the object is not in the picture)."""
+    """What the report breaks the scores down by: the category, and the kind of view: the
+    simulator's viewpoint sampler (polar views look at the object, frontier views are an exploring
+    robot's, with the object in view or not), ", object out of view" when the objects' own mask is
+    empty (whatever the target falls back to)."""
     viewpoint = (sample.get("meta") or {}).get("source", {}).get("viewpoint") or {}
     view = str(viewpoint.get("sampler", "unknown"))
     if not sample["target"].any():
-        view += " (object out of view)"
+        view += ", object out of view"
+    elif view == "frontier":
+        view += ", object in view"
     return {"categories": sample["category"], "views": view}
 
 
@@ -137,16 +166,124 @@ class ExamplePicker:
         return False
 
 
+# --- category swap ----------------------------------------------------------------------------
+
+
+def swap_categories(seen: set[str]) -> list[str]:
+    """The categories the swap asks for: those of the evaluated samples (what a model trained on
+    such data knows) that have a row in the receptacle table, in the catalog's order."""
+    return [category for category in OBJECT_CATEGORIES if category in seen]
+
+
+def swap_pairs(categories: list[str]) -> list[tuple[int, int]]:
+    """The pairs (indices) of categories that belong on different receptacles (Table 5, the one table
+    of where objects belong): a mask that knows the category must differ between them."""
+    valid = [valid_receptacles(category, "table5") for category in categories]
+    return [(i, j) for i, j in combinations(range(len(categories)), 2) if valid[i] != valid[j]]
+
+
+def asked_for(sample: dict, category: str) -> dict:
+    """The sample asking for another category. render-sim's placement labels belong to the sample's
+    own category: dropped, so no method can read them."""
+    return {**sample, "category": category, "placement": None, "geometry": None, "reachable": None}
+
+
+class SwapScores:
+    """One method's mask changes over (sample, category pair)s: IoU where either mask is non-empty,
+    the centroid's move where both are."""
+
+    def __init__(self):
+        self.iou: list[float] = []
+        self.move: list[float] = []
+        self.pairs = self.both_empty = 0
+
+    def add(self, masks: list[np.ndarray], pairs: list[tuple[int, int]]) -> None:
+        for i, j in pairs:
+            iou, move = mask_change(masks[i], masks[j])
+            self.pairs += 1
+            if iou is None:
+                self.both_empty += 1
+                continue
+            self.iou.append(iou)
+            if move is not None:
+                self.move.append(move)
+
+    def summary(self) -> dict:
+        mean = {
+            name: round(float(np.mean(v)), 4) if v else None for name, v in (("iou", self.iou), ("move", self.move))
+        }
+        return {
+            **mean,
+            "pairs": self.pairs,
+            "both_empty": self.both_empty,
+            "n_iou": len(self.iou),
+            "n_move": len(self.move),
+        }
+
+
+def category_swap(
+    methods: list[tuple[str, object]], samples: list[dict], categories: list[str], shown: list[int]
+) -> tuple[dict[str, dict], dict[str, list[list[np.ndarray]]]]:
+    """Per method label: its SwapScores summary over `samples` asked for each of `categories`, and its
+    masks (one per category) for the samples at the indices `shown`."""
+    pairs = swap_pairs(categories)
+    scores = {label: SwapScores() for label, _ in methods}
+    pictures: dict[str, list[list[np.ndarray]]] = {label: [] for label, _ in methods}
+    if not pairs:
+        return {label: score.summary() for label, score in scores.items()}, pictures
+    step = max(1, BATCH // len(categories))  # whole samples per predict call, so masks never pile up
+    for start in range(0, len(samples), step):
+        group = samples[start : start + step]
+        copies = [asked_for(sample, category) for sample in group for category in categories]
+        for label, method in methods:
+            masks = method.predict(copies)
+            for k in range(len(group)):
+                per_category = masks[k * len(categories) : (k + 1) * len(categories)]
+                scores[label].add(per_category, pairs)
+                if start + k in shown:
+                    pictures[label].append(per_category)
+    return {label: score.summary() for label, score in scores.items()}, pictures
+
+
+def _spread(count: int, n: int) -> list[int]:
+    """`n` indices spread evenly over range(count): the first, the last and between."""
+    return sorted({round(k * (count - 1) / max(1, n - 1)) for k in range(n)}) if count else []
+
+
+# --- evaluating -------------------------------------------------------------------------------
+
+
+def with_ground_truth(entries: list) -> list:
+    """The recipe's method entries behind the ground-truth row (the recipe's own entry where it
+    lists one: its label is kept), which every report shows first."""
+    listed = [entry for entry in entries if entry.method == GROUND_TRUTH]
+    first = listed[:1] or [METHOD_ENTRIES[GROUND_TRUTH](method=GROUND_TRUTH)]
+    return first + [entry for entry in entries if entry.method != GROUND_TRUTH]
+
+
+def self_check(row: dict) -> dict:
+    """Whether the ground truth as prediction scores what it must (TrP 100): the metrics agree with the target."""
+    return {
+        "method": row["label"],
+        "trp": row["trp"],
+        "rsp": row["rsp"],
+        "trp_at_least": SELF_CHECK_TRP,
+        "holds": row["trp"] is not None and row["trp"] >= SELF_CHECK_TRP,
+    }
+
+
 def evaluate(recipe: EvalRecipe, progress: bool = True) -> dict:
     """Run every method over the samples; write the report; return report.json's content."""
     if recipe.cpu_threads:
         import torch
 
         torch.set_num_threads(recipe.cpu_threads)
-    methods = [(params, build_method(params)) for params in recipe.methods]
+    methods = [(params, build_method(params)) for params in with_ground_truth(recipe.methods)]
     labels = [method_label(method, params) for params, method in methods]
     if len(set(labels)) != len(labels):
         raise EvalError(f"two methods share a report name ({', '.join(labels)}): give them distinct `label`s")
+    # the ground truth is drawn as the target already, and a study must not rank it
+    shown = labels[1:]
     try:
         source = SPDataset(recipe.data.path, split=recipe.data.split, rank=0, world_size=1)
     except FileNotFoundError as error:
@@ -154,25 +291,29 @@ def evaluate(recipe: EvalRecipe, progress: bool = True) -> dict:
     scores = {label: Scores() for label in labels}
     seconds = dict.fromkeys(labels, 0.0)
     picker = ExamplePicker(recipe.examples.count, recipe.examples.stride)
-    saved = PredictionWriter(Path(recipe.output), labels) if recipe.save_predictions else None
+    saved = PredictionWriter(Path(recipe.output), shown) if recipe.save_predictions else None
     skipped: list[tuple[str, str]] = []
+    swap_samples: list[dict] = []
+    seen_categories: set[str] = set()
     evaluated = 0
     bar = _progress() if progress else None
     batch: list[dict] = []
 
     def run(batch: list[dict]) -> None:
         picked = [picker.offer(sample) for sample in batch]
+        swap_samples.extend(batch[: recipe.category_swap.samples - len(swap_samples)])
+        seen_categories.update(sample["category"] for sample in batch)
         if saved is not None:
             saved.add_samples(batch)
         for label, (_, method) in zip(labels, methods):
             start = time.perf_counter()
             predictions = method.predict(batch)
             seconds[label] += time.perf_counter() - start
-            if saved is not None:
+            if saved is not None and label in shown:
                 saved.add_masks(label, batch, predictions)
             for sample, prediction, chosen in zip(batch, predictions, picked):
                 scores[label].add(score_sample(prediction, sample, recipe.metrics), groups_of(sample))
-                if chosen:
+                if chosen and label in shown:
                     next(p for p in picker.picked if p["sample"] is sample)["predictions"][label] = prediction
         if bar is not None:
             bar.update(len(batch))
@@ -196,6 +337,31 @@ def evaluate(recipe: EvalRecipe, progress: bool = True) -> dict:
         raise EvalError(
             f"data: no usable samples in {recipe.data.path} (split {recipe.data.split}); {len(skipped)} skipped"
         )
+    swap, swap_results, swap_picture = None, {}, None
+    if recipe.category_swap.samples:
+        categories = swap_categories(seen_categories)
+        pictured = _spread(len(swap_samples), SWAP_PICTURES)
+        swapped = [(label, method) for label, (_, method) in zip(labels, methods) if label in shown]
+        swap_results, masks = category_swap(swapped, swap_samples, categories, pictured)
+        swap = {
+            "samples": len(swap_samples),
+            "categories": categories,
+            "pairs_per_sample": len(swap_pairs(categories)),
+        }
+        if any(masks.values()):
+            swap_picture = ([swap_samples[i] for i in pictured], categories, masks)
+    rows = [
+        {
+            "label": label,
+            "method": params.method,
+            "params": params.model_dump(mode="json", exclude={"api_key"}),
+            **scores[label].summary(),
+            "seconds": round(seconds[label], 2),
+            "category_swap": swap_results.get(label),  # None for the ground truth: it ignores the category
+            **({"notes": method.notes()} if hasattr(method, "notes") else {}),
+        }
+        for label, (params, method) in zip(labels, methods)
+    ]
     report = {
         "name": recipe.name,
         "data": recipe.data.model_dump(mode="json"),
@@ -204,19 +370,13 @@ def evaluate(recipe: EvalRecipe, progress: bool = True) -> dict:
         "skipped": len(skipped),
         "skipped_examples": [f"{key}: {reason}" for key, reason in skipped[:10]],
         **({"predictions": saved.finish()} if saved is not None else {}),
-        "methods": [
-            {
-                "label": label,
-                "method": params.method,
-                "params": params.model_dump(mode="json", exclude={"api_key"}),
-                **scores[label].summary(),
-                "seconds": round(seconds[label], 2),
-                **({"notes": method.notes()} if hasattr(method, "notes") else {}),
-            }
-            for label, (params, method) in zip(labels, methods)
-        ],
+        "self_check": self_check(rows[0]),
+        "category_swap": swap,
+        "methods": rows,
     }
-    write_report(report, picker.picked, labels, Path(recipe.output))
+    write_report(report, picker.picked, shown, Path(recipe.output), swap_picture)
+    if progress and not report["self_check"]["holds"]:
+        print(self_check_line(report["self_check"]).replace("**", ""), file=sys.stderr)
     return report
 
 
@@ -233,41 +393,99 @@ def _cell(value: float | None) -> str:
     return "-" if value is None else f"{value:.1f}"
 
 
+def _table(rows: list[dict], header: list[str], cells) -> list[str]:
+    lines = ["| Method | " + " | ".join(header) + " |", "|---|" + "---|" * len(header)]
+    return lines + [f"| {row['label']} | " + " | ".join(cells(row)) + " |" for row in rows]
+
+
+def _grouped_cells(group: str, names: list[str]):
+    return lambda row: [" / ".join(_cell(row[group][name][k]) for k in ("trp", "rsp", "rsr")) for name in names]
+
+
+def self_check_line(check: dict) -> str:
+    scores = f"TrP {_cell(check['trp'])}, RSP {_cell(check['rsp'])}"
+    if check["holds"]:
+        return (
+            f"Self-check: the ground truth as prediction (first row) scores {scores}; "
+            f"it holds (TrP >= {check['trp_at_least']}): the metrics agree with the target."
+        )
+    return (
+        f"**WARNING: the self-check fails**: the ground truth as prediction scores {scores}, "
+        f"under TrP {check['trp_at_least']}: the metrics disagree with the target they score, "
+        "so no number in this report can be trusted."
+    )
+
+
+def _swap_lines(report: dict) -> list[str]:
+    swap = report["category_swap"]
+    lines = ["", "## Category swap", ""]
+    if not swap["pairs_per_sample"]:
+        return lines + [
+            f"The {swap['samples']} samples' categories ({', '.join(swap['categories']) or 'none'}) hold no two "
+            "that belong on different receptacles: nothing to swap."
+        ]
+    lines += [
+        f"The first {swap['samples']} samples, each asked for every category of the data "
+        f"({', '.join(swap['categories'])}), compared over the {swap['pairs_per_sample']} pairs of categories "
+        "per sample whose valid receptacles (Table 5) differ: the mean IoU of the two masks (pairs where both "
+        "are empty left out and counted) and how far the mask moves (the distance between their centroids, "
+        "in % of the image diagonal, where both are non-empty). A method that ignores the category scores "
+        "IoU 1.00 and move 0.0; the ground truth does not depend on the asked category. Picture: "
+        "`category_swap.png`.",
+        "",
+    ]
+
+    def cells(row: dict) -> list[str]:
+        values = row["category_swap"]
+        if values is None:
+            return ["-"] * 4
+        iou = "-" if values["iou"] is None else f"{values['iou']:.2f}"
+        move = "-" if values["move"] is None else f"{100 * values['move']:.1f}"
+        return [iou, move, str(values["pairs"]), str(values["both_empty"])]
+
+    return lines + _table(report["methods"], ["Mean IoU", "Mean move (% of diagonal)", "Pairs", "Both empty"], cells)
+
+
 def markdown(report: dict) -> str:
+    metrics, first = report["metrics"], report["methods"][0]
+    views = [v for v in VIEWS if v in first["views"]] + sorted(set(first["views"]) - set(VIEWS))
     lines = [
         f"# {report['name']}",
         "",
         f"{report['samples']} samples of `{report['data']['path']}` (split {report['data']['split']}); "
-        f"{report['skipped']} skipped. Percentages; receptacles valid per appendix "
-        f"{report['metrics']['receptacles']}; components under {100 * report['metrics']['min_component']:.1f}% "
-        f"of the image ignored; IoT > {report['metrics']['iot_threshold']}.",
+        f"{report['skipped']} skipped. Percentages. The target: the hidden object's mask, or every valid "
+        f"surface in view where the object is out of view; receptacles valid per appendix {metrics['receptacles']}; "
+        f"a predicted component is ignored when it is under {100 * metrics['min_component']:.1f}% of the image "
+        f"and under the target's largest piece; IoT > {metrics['iot_threshold']}.",
         "",
-        "| Method | " + " | ".join(HEADERS[c] for c in COLUMNS) + " |",
-        "|---|" + "---|" * len(COLUMNS),
-    ]
-    for row in report["methods"]:
-        lines.append(f"| {row['label']} | " + " | ".join(_cell(row[c]) for c in COLUMNS) + " |")
-    first = report["methods"][0]
-    lines += [
+        "## Per kind of view (TrP / RSP / RSR)",
+        "",
+        *_table(
+            report["methods"],
+            [f"{name} (n = {first['views'][name]['n_trp']})" for name in views],
+            _grouped_cells("views", views),
+        ),
+        "",
+        self_check_line(report["self_check"]),
+        "",
+        "## All views",
+        "",
+        *_table(report["methods"], [HEADERS[c] for c in COLUMNS], lambda row: [_cell(row[c]) for c in COLUMNS]),
         "",
         f"TrP, IoU, Dice, Precision, Recall over {first['n_trp']} samples; RSP over {first['n_rsp']} "
         f"(categories with valid receptacles), RSR over {first['n_rsr']} (a valid receptacle surface in view).",
     ]
-    for group, title in (("categories", "Per category"), ("views", "Per kind of view")):
-        names = sorted(first[group])
-        counts = ", ".join(f"{name}: {first[group][name]['n_trp']}" for name in names)
-        lines += [
-            "",
-            f"## {title} (TrP / RSP / RSR)",
-            "",
-            f"Samples: {counts}.",
-            "",
-            "| Method | " + " | ".join(names) + " |",
-            "|---|" + "---|" * len(names),
-        ]
-        for row in report["methods"]:
-            cells = [" / ".join(_cell(row[group][name][k]) for k in ("trp", "rsp", "rsr")) for name in names]
-            lines.append(f"| {row['label']} | " + " | ".join(cells) + " |")
+    categories = sorted(first["categories"])
+    lines += [
+        "",
+        "## Per category (TrP / RSP / RSR)",
+        "",
+        "Samples: " + ", ".join(f"{name}: {first['categories'][name]['n_trp']}" for name in categories) + ".",
+        "",
+        *_table(report["methods"], categories, _grouped_cells("categories", categories)),
+    ]
+    if report["category_swap"] is not None:
+        lines += _swap_lines(report)
     if "predictions" in report:
         lines += ["", f"Each sample's input and every method's mask: `{report['predictions']['folder']}/` (PNG)."]
     notes = [row for row in report["methods"] if row.get("notes")]
@@ -276,13 +494,18 @@ def markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_report(report: dict, examples: list[dict], labels: list[str], folder: Path) -> None:
+def write_report(
+    report: dict, examples: list[dict], labels: list[str], folder: Path, swap_picture: tuple | None = None
+) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "report.json").write_text(json.dumps(report, indent=1) + "\n")
     (folder / "report.md").write_text(markdown(report))
     if examples:
         grid = examples_grid(examples, labels)
         cv2.imwrite(str(folder / "examples.png"), grid[..., ::-1])
+    (folder / "category_swap.png").unlink(missing_ok=True)  # a picture of another run would mislead
+    if swap_picture is not None:
+        cv2.imwrite(str(folder / "category_swap.png"), swap_grid(*swap_picture, labels)[..., ::-1])
 
 
 def overlay(image: np.ndarray, mask: np.ndarray, colour: np.ndarray) -> np.ndarray:
@@ -313,18 +536,45 @@ def _caption(text: str, width: int, lines: int = 1) -> np.ndarray:
     return strip
 
 
+def _padded(tile: np.ndarray) -> np.ndarray:
+    """A tile with a 2-pixel black gap right and below."""
+    return np.pad(tile, ((0, 2), (0, 2), (0, 0)))
+
+
 def examples_grid(examples: list[dict], labels: list[str]) -> np.ndarray:
     """Like the paper's Figures 10-13: per row the input with the true target (red), then each
     method's mask (cyan); the header names the columns, each row its category."""
     rows = []
     for example in examples:
         sample = example["sample"]
-        tiles = [_tile(overlay(sample["image"], sample["target"], TARGET_COLOUR))]
+        tiles = [_tile(overlay(sample["image"], target_of(sample, "object"), TARGET_COLOUR))]
         tiles += [_tile(overlay(sample["image"], example["predictions"][label], PREDICTION_COLOUR)) for label in labels]
         width = tiles[0].shape[1]
         tiles = [np.vstack([_caption(sample["category"] if i == 0 else "", width), t]) for i, t in enumerate(tiles)]
-        rows.append(np.hstack([np.pad(t, ((0, 2), (0, 2), (0, 0))) for t in tiles]))
+        rows.append(np.hstack([_padded(t) for t in tiles]))
     width = rows[0].shape[1] // (len(labels) + 1)
     header = np.hstack([_caption(text, width, lines=2) for text in ["input + target (red)", *labels]])
     header = np.pad(header, ((0, 0), (0, rows[0].shape[1] - header.shape[1]), (0, 0)))
     return np.vstack([header, *rows])
+
+
+def swap_grid(
+    samples: list[dict], categories: list[str], masks: dict[str, list[list[np.ndarray]]], labels: list[str]
+) -> np.ndarray:
+    """category_swap.png: per sample a block with one row per method and one column per asked
+    category, the method's mask (cyan) over the input; the sample's own category is starred."""
+    blocks = []
+    for k, sample in enumerate(samples):
+        rows = []
+        for label in labels:
+            tiles = [_padded(_tile(overlay(sample["image"], mask, PREDICTION_COLOUR))) for mask in masks[label][k]]
+            name = _caption(label, LABEL_WIDTH, lines=(TILE_HEIGHT - 8) // 15)
+            name = np.pad(name, ((0, tiles[0].shape[0] - name.shape[0]), (0, 2), (0, 0)))
+            rows.append(np.hstack([name, *tiles]))
+        column = tiles[0].shape[1]
+        asked = [f"{c} *" if c == sample["category"] else c for c in categories]
+        header = np.hstack([_caption("asked for:", LABEL_WIDTH + 2), *(_caption(c, column) for c in asked)])
+        title = _caption(f"{sample['key']} (its object: {sample['category']} *)", header.shape[1])
+        blocks.append(np.vstack([title, header, *rows]))
+    width = max(block.shape[1] for block in blocks)
+    return np.vstack([np.pad(block, ((0, 6), (0, width - block.shape[1]), (0, 0))) for block in blocks])

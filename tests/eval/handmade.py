@@ -23,6 +23,8 @@ class Hand:
     receptacles: list[tuple[int, str]] = field(default_factory=list)  # (id, category)
     receptacle_ids: np.ndarray | None = None  # uint16 HxW
     surface: np.ndarray | None = None  # bool HxW
+    placement: np.ndarray | None = None  # bool HxW: render-sim's placement label
+    viewpoint: str | None = None  # the viewpoint sampler (meta source.viewpoint.sampler)
     split: str = "val"
     replace: dict[str, bytes] = field(default_factory=dict)  # raw files overriding the encoded ones
     drop: tuple[str, ...] = ()  # raw files left out
@@ -43,6 +45,8 @@ def encode(hand: Hand) -> dict:
         "objects": [{"category": hand.category, "mask": encode_rle(hand.target)}],
         "receptacles": [{"id": rid, "category": category} for rid, category in hand.receptacles],
     }
+    if hand.viewpoint is not None:
+        meta["source"] = {"viewpoint": {"sampler": hand.viewpoint}}
     raw = {
         "__key__": hand.key,
         "jpg": cv2.imencode(".jpg", image[..., ::-1])[1].tobytes(),
@@ -50,8 +54,9 @@ def encode(hand: Hand) -> dict:
     }
     if hand.receptacle_ids is not None:
         raw["receptacles.png"] = _png(hand.receptacle_ids.astype(np.uint16))
-    if hand.surface is not None:
-        raw["surface.png"] = _png(hand.surface.astype(np.uint8) * 255)
+    for name, mask in (("surface", hand.surface), ("placement", hand.placement)):
+        if mask is not None:
+            raw[f"{name}.png"] = _png(mask.astype(np.uint8) * 255)
     raw.update(hand.replace)
     for name in hand.drop:
         raw.pop(name, None)

@@ -1,5 +1,6 @@
 """Evaluation on hand-made samples with known answers: per-sample scores, the Prior+Detector oracle,
-the trivial baselines, the report files; the real-detector baseline with a tiny OWLv2."""
+the trivial baselines, the report files (the ground-truth row, the per-view table, the category
+swap); the real-detector baseline with a tiny OWLv2."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import pytest
 from spfactory.core.recipe import validate_model
 from spfactory.eval.methods import PriorDetector, PriorDetectorParams
 from spfactory.eval.recipe import EvalRecipe, MetricsConfig, load_eval_recipe
-from spfactory.eval.report import evaluate, score_sample
+from spfactory.eval.report import asked_for, evaluate, groups_of, score_sample
 from tests.eval.handmade import Hand, box, write_run
 
 SHAPE = (40, 40)
@@ -63,6 +64,53 @@ def test_scores_of_a_prediction_on_the_target_and_one_on_the_wrong_receptacle():
     # trash cans have no Table 5 receptacle: RSP and RSR are not defined
     can = score_sample(on_bed, sample("trash can", box(SHAPE, 26, 39, 5, 15)), MetricsConfig())
     assert can["rsp"] is None and can["rsr"] is None and can["trp"] == 0.0
+
+
+GROUND_TRUTH = "Ground truth (the target as prediction)"
+SMALL = (120, 160)  # 0.5% of the image: 96 pixels
+
+
+def test_small_targets_count_for_trp_and_for_rsp_on_their_upward_part():
+    # a table whose top (rows 50-60, cols 20-100) faces up; a vase of 40 pixels (rows 45-55, cols
+    # 40-44) stood on it: 20 of its pixels (rows 50-55) lie on the table top
+    ids = np.zeros(SMALL, np.uint16)
+    ids[50:80, 20:100] = TABLE
+    vase = {
+        "key": "small",
+        "image": np.zeros((*SMALL, 3), np.uint8),
+        "category": "vase",
+        "target": box(SMALL, 45, 55, 40, 44),
+        "receptacle_ids": ids,
+        "surface": box(SMALL, 50, 60, 20, 100),
+        "receptacles": [{"id": TABLE, "category": "table"}],
+    }
+    exact = score_sample(vase["target"], vase, MetricsConfig())
+    # under the image-share rule alone both would be 0: the 40-pixel target and its 20-pixel upward
+    # part are under 96 pixels. Here the threshold is the target's (restricted) largest piece.
+    assert (exact["trp"], exact["rsp"], exact["rsr"]) == (1.0, 1.0, 1.0)
+    # a 20-pixel speck off the target: ignored beside the 40-pixel target or a 200-pixel one (it is
+    # under 96 pixels and under the target), a false positive beside a 10-pixel target
+    speck = box(SMALL, 5, 9, 140, 145)
+    for target, trp in ((vase["target"], 1.0), (box(SMALL, 35, 55, 40, 50), 1.0), (box(SMALL, 45, 47, 40, 45), 0.5)):
+        assert score_sample(target | speck, {**vase, "target": target}, MetricsConfig())["trp"] == trp
+
+
+def test_out_of_view_frames_are_scored_against_the_valid_surfaces_in_view():
+    table_top = box(SHAPE, 10, 15, 0, 20)
+    frame = {
+        **sample("vase", np.zeros(SHAPE, bool)),
+        "placement": table_top,
+        "meta": {"source": {"viewpoint": {"sampler": "frontier"}}},
+    }
+    on_it = score_sample(table_top, frame, MetricsConfig())
+    assert (on_it["trp"], on_it["iou"], on_it["rsp"]) == (1.0, 1.0, 1.0)
+    assert score_sample(np.zeros(SHAPE, bool), frame, MetricsConfig())["trp"] == 0.0  # "nothing" is wrong here
+    # the view is named by the objects' own mask, not by the fallback
+    assert groups_of(frame)["views"] == "frontier, object out of view"
+    in_view = {**frame, "target": VASE_ON_TABLE}
+    assert groups_of(in_view)["views"] == "frontier, object in view"
+    assert score_sample(table_top, in_view, MetricsConfig())["trp"] == 0.0  # in view: the object is the target
+    assert groups_of({**in_view, "meta": {"source": {"viewpoint": {"sampler": "polar"}}}})["views"] == "polar"
 
 
 def test_prior_detector_oracle_is_the_valid_receptacles_on_upward_surfaces():
@@ -132,7 +180,8 @@ def test_evaluate_writes_the_report_with_the_known_numbers(tmp_path):
     assert rows["All upward surfaces"]["rsp"] == full["rsp"]
     md = (tmp_path / "report" / "report.md").read_text()
     assert "| Prior+Detector (oracle, table6) | 0.0 | 100.0 | 100.0 |" in md
-    assert json.loads((tmp_path / "report" / "report.json").read_text())["methods"][1]["label"] == "Empty"
+    written = json.loads((tmp_path / "report" / "report.json").read_text())["methods"]
+    assert [row["label"] for row in written[:3]] == [GROUND_TRUTH, "Prior+Detector (oracle, table6)", "Empty"]
     grid = cv2.imread(str(tmp_path / "report" / "examples.png"))
     assert grid.shape[0] > 3 * 150 and grid.shape[1] >= 5 * 150  # 3 rows; input + 4 methods
 
@@ -244,3 +293,130 @@ def test_save_predictions_writes_every_input_and_mask_losslessly(tmp_path):
     evaluate(eval_recipe(run, tmp_path / "plain", methods[:1]), progress=False)
     with pytest.raises(ValueError, match="saved no predictions; run it again with them"):
         read_predictions(tmp_path / "plain")
+
+
+def viewed_run(folder):
+    """One room seen four times: two polar views (a vase and a cushion in view), a robot's frontier
+    view with a book in view, and one with the vase out of view (its placement label: the table top)."""
+    common = {"image": np.full((*SHAPE, 3), 90, np.uint8), **room()}
+    table_top = box(SHAPE, 10, 15, 0, 20)
+    return write_run(
+        folder,
+        [
+            Hand("polar-vase", "vase", VASE_ON_TABLE, viewpoint="polar", **common),
+            Hand("polar-cushion", "cushion", box(SHAPE, 6, 14, 28, 36), viewpoint="polar", **common),
+            Hand("frontier-book", "book", box(SHAPE, 8, 12, 2, 8), viewpoint="frontier", **common),
+            Hand("frontier-away", "vase", np.zeros(SHAPE, bool), placement=table_top, viewpoint="frontier", **common),
+        ],
+    )
+
+
+SWAP_METHODS = [{"method": "prior_detector"}, {"method": "centre", "fraction": 0.1}, {"method": "empty"}]
+
+
+def test_the_report_leads_with_the_ground_truth_and_the_kinds_of_view(tmp_path):
+    run = viewed_run(tmp_path / "run")
+    report = evaluate(eval_recipe(run, tmp_path / "report", SWAP_METHODS), progress=False)
+    truth = report["methods"][0]
+    assert (truth["label"], truth["method"]) == (GROUND_TRUTH, "target")
+    # every target lies on a valid receptacle's top (the out-of-view one is the table top itself)
+    assert (truth["trp"], truth["rsp"], truth["rsr"], truth["iou"]) == (100.0, 100.0, 100.0, 100.0)
+    assert report["self_check"] == {
+        "method": GROUND_TRUTH,
+        "trp": 100.0,
+        "rsp": 100.0,
+        "trp_at_least": 99.9,
+        "holds": True,
+    }
+    assert {name: v["n_trp"] for name, v in truth["views"].items()} == {
+        "polar": 2,
+        "frontier, object in view": 1,
+        "frontier, object out of view": 1,
+    }
+    md = (tmp_path / "report" / "report.md").read_text()
+    sections = [line for line in md.splitlines() if line.startswith("## ")]
+    assert sections == [
+        "## Per kind of view (TrP / RSP / RSR)",
+        "## All views",
+        "## Per category (TrP / RSP / RSR)",
+        "## Category swap",
+    ]
+    headline = md.split("## Per kind of view (TrP / RSP / RSR)\n\n")[1].splitlines()
+    assert headline[0] == (
+        "| Method | polar (n = 2) | frontier, object in view (n = 1) | frontier, object out of view (n = 1) |"
+    )
+    assert headline[2] == f"| {GROUND_TRUTH} | 100.0 / 100.0 / 100.0 | 100.0 / 100.0 / 100.0 | 100.0 / 100.0 / 100.0 |"
+    # the oracle (Table 6): the table top for vases (TrP 0 in view: the top is not mostly the vase;
+    # 100 out of view: the top is the target), the bed top for cushions, table + bed for the book
+    # (Table 5 counts the table, not the bed: RSP 50)
+    assert headline[3] == (
+        "| Prior+Detector (oracle, table6) | 0.0 / 100.0 / 100.0 | 0.0 / 50.0 / 100.0 | 100.0 / 100.0 / 100.0 |"
+    )
+    check = headline[len(report["methods"]) + 3]
+    assert check.startswith("Self-check: the ground truth as prediction (first row) scores TrP 100.0, RSP 100.0;")
+    assert "it holds (TrP >= 99.9)" in check
+
+
+def test_category_swap_asks_every_method_for_each_category(tmp_path):
+    run = viewed_run(tmp_path / "run")
+    report = evaluate(eval_recipe(run, tmp_path / "report", SWAP_METHODS), progress=False)
+    # the data's categories in the catalog's order; every two of them belong on different receptacles
+    assert report["category_swap"] == {"samples": 4, "categories": ["cushion", "book", "vase"], "pairs_per_sample": 3}
+    rows = {row["label"]: row["category_swap"] for row in report["methods"]}
+    assert rows[GROUND_TRUTH] is None  # it does not depend on the asked category
+    # the centre ellipse ignores the category: the same mask for every one
+    assert rows["Centre ellipse"] == {"iou": 1.0, "move": 0.0, "pairs": 12, "both_empty": 0, "n_iou": 12, "n_move": 12}
+    assert rows["Empty"] == {"iou": None, "move": None, "pairs": 12, "both_empty": 12, "n_iou": 0, "n_move": 0}
+    # the oracle (Table 6) in every view: cushion -> bed top (75 px, centroid x 32), book -> table + bed
+    # tops (175 px, x 19.14), vase -> table top (100 px, x 9.5), all at row 12: IoU 75/175, 100/175 and
+    # 0, mean 1/3; centroid moves 12.86 + 9.64 + 22.5 = 45 px over 3 pairs, on a 40 * sqrt(2) diagonal
+    oracle = rows["Prior+Detector (oracle, table6)"]
+    assert oracle["iou"] == pytest.approx(1 / 3, abs=1e-4)
+    assert oracle["move"] == pytest.approx(15 / (40 * np.sqrt(2)), abs=1e-4)
+    assert (oracle["pairs"], oracle["both_empty"]) == (12, 0)
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert "| Centre ellipse | 1.00 | 0.0 | 12 | 0 |" in md and "| Empty | - | - | 12 | 12 |" in md
+    assert "| Prior+Detector (oracle, table6) | 0.33 | 26.5 | 12 | 0 |" in md
+    assert f"| {GROUND_TRUTH} | - | - | - | - |" in md
+    # the picture: samples 0, 2 and 3, each a title, the categories and one row per method (no ground truth)
+    picture = cv2.imread(str(tmp_path / "report" / "category_swap.png"))[..., ::-1]
+    block, tile = 23 + 23 + 3 * 152, 152
+    assert picture.shape == (3 * (block + 6), 132 + 3 * tile, 3)
+
+    def drawn(row: int, column: int) -> np.ndarray:  # method row, category column of the first sample
+        y, x = 46 + row * tile, 132 + column * tile
+        return picture[y : y + 150, x : x + 150]
+
+    assert np.array_equal(drawn(1, 0), drawn(1, 1)) and np.array_equal(drawn(1, 1), drawn(1, 2))  # the ellipse
+    assert not np.array_equal(drawn(0, 0), drawn(0, 2))  # the oracle: bed top, then table top
+    assert np.array_equal(drawn(2, 0), cv2.resize(np.full((*SHAPE, 3), 90, np.uint8), (150, 150)))  # empty
+
+    off = evaluate(eval_recipe(run, tmp_path / "report", SWAP_METHODS, category_swap={"samples": 0}), progress=False)
+    assert off["category_swap"] is None and all(row["category_swap"] is None for row in off["methods"])
+    assert not (tmp_path / "report" / "category_swap.png").exists()
+    assert "## Category swap" not in (tmp_path / "report" / "report.md").read_text()
+
+
+def test_swapped_copies_keep_no_label_of_the_samples_own_category():
+    frame = {**sample("vase", VASE_ON_TABLE), "placement": VASE_ON_TABLE, "geometry": VASE_ON_TABLE}
+    copy = asked_for(frame, "book")
+    assert copy["category"] == "book" and copy["placement"] is copy["geometry"] is copy["reachable"] is None
+    assert frame["category"] == "vase" and frame["placement"] is VASE_ON_TABLE  # the sample itself is kept
+    assert copy["receptacle_ids"] is frame["receptacle_ids"]  # what the scene holds does not change
+
+
+def test_the_ground_truth_row_comes_once_and_a_failing_self_check_warns(tmp_path, monkeypatch, capsys):
+    run = viewed_run(tmp_path / "run")
+    listed = [{"method": "empty"}, {"method": "target", "label": "the target"}]
+    report = evaluate(eval_recipe(run, tmp_path / "report", listed), progress=False)
+    assert [row["label"] for row in report["methods"]] == ["the target", "Empty"]
+    # a target that disagrees with what the metrics score (here: the whole image) must be flagged
+    from spfactory.eval.methods import Full, Target
+
+    monkeypatch.setattr(Target, "predict", Full.predict)
+    report = evaluate(eval_recipe(run, tmp_path / "report", [{"method": "empty"}]), progress=True)
+    assert report["self_check"]["holds"] is False and report["self_check"]["trp"] < 99.9
+    assert "WARNING: the self-check fails: the ground truth as prediction scores TrP 0.0" in capsys.readouterr().err
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert "**WARNING: the self-check fails**: the ground truth as prediction scores TrP " in md
+    assert json.loads((tmp_path / "report" / "report.json").read_text())["self_check"]["holds"] is False

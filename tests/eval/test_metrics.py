@@ -7,6 +7,8 @@ import pytest
 
 from spfactory.eval.metrics import (
     components,
+    mask_change,
+    min_component_pixels,
     pixel_score,
     receptacle_surface_map,
     semantic_score,
@@ -49,6 +51,37 @@ def test_components_under_half_a_percent_of_the_image_are_ignored():
     assert semantic_score((target > 0) | speck, target).false_positives == 0
     blob = box(SHAPE, 70, 75, 70, 80)  # exactly 50 pixels: kept
     assert semantic_score((target > 0) | blob, target).false_positives == 1
+
+
+LOW = (120, 160)  # 0.5% of the image = 96 pixels
+
+
+def test_a_component_the_size_of_the_target_always_counts():
+    small = box(LOW, 50, 54, 60, 65)  # 20 pixels
+    assert min_component_pixels(small) == 20
+    exact = semantic_score(small, small.astype(int), min_pixels=min_component_pixels(small))
+    assert exact.precision == 1.0 and exact.recall == 1.0
+    assert semantic_score(small, small.astype(int)).precision == 0.0  # the image-share rule alone drops it
+    speck = box(LOW, 5, 9, 140, 145)  # 20 pixels off the target
+    large = box(LOW, 40, 50, 40, 60)  # 200 pixels: the 96-pixel share is the smaller
+    assert min_component_pixels(large) == 96
+    assert semantic_score(large | speck, large.astype(int), min_pixels=96).false_positives == 0
+    tiny = box(LOW, 50, 52, 60, 65)  # 10 pixels: the speck is not smaller than the target
+    assert min_component_pixels(tiny) == 10
+    beside_tiny = semantic_score(tiny | speck, tiny.astype(int), min_pixels=10)
+    assert (beside_tiny.covered, beside_tiny.false_positives, beside_tiny.precision) == (1, 1, 0.5)
+    # the largest piece counts, not the total: two pieces of 10 and 30 pixels give 30
+    assert min_component_pixels(tiny | box(LOW, 80, 85, 10, 16)) == 30
+    assert min_component_pixels(np.zeros(LOW, bool)) == 96  # no target: the image share alone
+
+
+def test_mask_change_between_two_masks():
+    left, right = box(SHAPE, 0, 10, 0, 10), box(SHAPE, 0, 10, 5, 15)  # centroids 5 columns apart
+    iou, move = mask_change(left, right)
+    assert iou == pytest.approx(50 / 150) and move == pytest.approx(5 / np.hypot(100, 100))
+    assert mask_change(left, left) == (1.0, 0.0)
+    assert mask_change(left, np.zeros(SHAPE, bool)) == (0.0, None)  # nothing to move to
+    assert mask_change(np.zeros(SHAPE, bool), np.zeros(SHAPE, bool)) == (None, None)
 
 
 def test_iot_must_exceed_the_threshold():
@@ -139,7 +172,9 @@ def test_upward_surface_from_depth_finds_the_floor_not_the_wall():
 
 def test_prior_tables_fold_synonyms():
     assert canonical("Sofa") == canonical("couch") == "couch"
-    assert canonical("Bookshelf") == canonical("Shelves") == canonical("Shelve") == "shelf"
+    assert canonical("Shelves") == canonical("Shelve") == canonical("shelf") == "shelf"
+    assert canonical("Kitchen") == canonical("floor") == "floor"
+    assert valid_receptacles("book", "table5") == {"coffee table", "table", "shelf", "bookshelf", "couch"}
     assert valid_receptacles("table lamp", "table5") == {"nightstand", "chest of drawers"}
     assert valid_receptacles("trash can", "table6") == {"floor"}  # the LLM answered rooms
     assert not has_receptacles("trash can", "table5") and has_receptacles("toaster", "table5")
