@@ -28,6 +28,7 @@ model:
   text_encoder: {kind: minilm}
   decoder: [96, 64, 32, 16]
   head: [16]
+  norm: group   # batch norm's running statistics miss the category-conditioned features at inference
 augment:
   crop: {p: 0.5, scale: [0.5, 1.0]}
 loss: {dice: 1.0, bce: 0.0}

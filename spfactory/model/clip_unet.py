@@ -4,8 +4,8 @@ features = image_encoder(image)                      # strides 4, 8, 16, 32
 x = conv(features[stride 32])                        # the bottleneck
 for skip in features[16], features[8], features[4]:  # three up-blocks
     x = x * Linear(text_embedding)                   # the category conditions each scale
-    x = conv-BN-ReLU x2 (concat(upsample(x), skip))
-x = head: conv-BN-ReLU, upsample x2 (per stage)
+    x = conv-norm-ReLU x2 (concat(upsample(x), skip))
+x = head: conv-norm-ReLU, upsample x2 (per stage)
 logits = resize(1x1 conv(x), input size)             # one logit per pixel
 """
 
@@ -15,18 +15,18 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from spfactory.model.config import ModelConfig
-from spfactory.model.encoders import conv_bn_relu, image_encoder
+from spfactory.model.config import ModelConfig, Norm
+from spfactory.model.encoders import conv_norm_relu, image_encoder
 from spfactory.model.text import FrozenTextEncoder, text_encoder
 
 
 class UpBlock(nn.Module):
-    """Condition on the text, upsample to the skip's size, concatenate it, two conv-BN-ReLU."""
+    """Condition on the text, upsample to the skip's size, concatenate it, two conv-norm-ReLU."""
 
-    def __init__(self, cin: int, skip: int, cout: int, text_dim: int):
+    def __init__(self, cin: int, skip: int, cout: int, text_dim: int, norm: Norm):
         super().__init__()
         self.text = nn.Linear(text_dim, cin)
-        self.convs = nn.Sequential(conv_bn_relu(cin + skip, cout), conv_bn_relu(cout, cout))
+        self.convs = nn.Sequential(conv_norm_relu(cin + skip, cout, 1, norm), conv_norm_relu(cout, cout, 1, norm))
 
     def forward(self, x: torch.Tensor, skip: torch.Tensor, text: torch.Tensor) -> torch.Tensor:
         x = x * self.text(text)[:, :, None, None]
@@ -38,18 +38,18 @@ class CLIPUNet(nn.Module):
     def __init__(self, config: ModelConfig):
         super().__init__()
         self.config = config
-        self.image_encoder = image_encoder(config.image_encoder)
+        self.image_encoder = image_encoder(config.image_encoder, config.norm)
         self.text_encoder = text_encoder(config.text_encoder)
         channels = self.image_encoder.channels  # strides 4, 8, 16, 32
         widths = config.decoder
-        self.bottleneck = conv_bn_relu(channels[3], widths[0])
+        self.bottleneck = conv_norm_relu(channels[3], widths[0], 1, config.norm)
         self.ups = nn.ModuleList(
-            UpBlock(cin, skip, cout, self.text_encoder.dim)
+            UpBlock(cin, skip, cout, self.text_encoder.dim, config.norm)
             for cin, skip, cout in zip(widths[:3], channels[2::-1], widths[1:])
         )
         head, cin = [], widths[3]
         for cout in config.head:
-            head += [conv_bn_relu(cin, cout), nn.Upsample(scale_factor=2, mode="bilinear")]
+            head += [conv_norm_relu(cin, cout, 1, config.norm), nn.Upsample(scale_factor=2, mode="bilinear")]
             cin = cout
         self.head = nn.Sequential(*head)
         self.logit = nn.Conv2d(cin, 1, 1)

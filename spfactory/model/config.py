@@ -74,6 +74,9 @@ class TextEncoderConfig(Params):
         return self
 
 
+Norm = Literal["batch", "group"]
+
+
 class ModelConfig(Params):
     """CLIP-UNet: an image encoder with features at strides 4/8/16/32, a UNet decoder whose three
     up-blocks are each preceded by element-wise multiplication with a projection of the category's
@@ -89,6 +92,11 @@ class ModelConfig(Params):
     )
     head: list[int] = Field(
         [16], min_length=1, description="conv stages after the up-blocks, each followed by x2 upsampling"
+    )
+    norm: Norm = Field(
+        "batch",
+        description="normalisation of the trained convolutions: batch (the paper's) or group (GroupNorm: the same "
+        "at training and inference, whatever categories a batch holds)",
     )
     input_size: list[int] | None = Field(
         None,

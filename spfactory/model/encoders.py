@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from spfactory.model.config import ImageEncoderConfig
+from spfactory.model.config import ImageEncoderConfig, Norm
 from spfactory.model.pretrained import load_transformers
 
 STRIDES = (4, 8, 16, 32)
@@ -14,20 +16,25 @@ CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)
 CLIP_STD = (0.26862954, 0.26130258, 0.27577711)
 
 
-def conv_bn_relu(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
-    return nn.Sequential(nn.Conv2d(cin, cout, 3, stride, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True))
+def conv_norm_relu(cin: int, cout: int, stride: int = 1, norm: Norm = "batch") -> nn.Sequential:
+    """3x3 conv, normalisation, ReLU. `group` (GroupNorm, up to 8 groups) does not depend on the
+    batch: with batch norm, the category's multiplicative conditioning makes a batch's statistics
+    depend on which categories it holds, and the running averages used at inference can miss them."""
+    layer = nn.BatchNorm2d(cout) if norm == "batch" else nn.GroupNorm(math.gcd(cout, 8), cout)
+    return nn.Sequential(nn.Conv2d(cin, cout, 3, stride, 1, bias=False), layer, nn.ReLU(inplace=True))
 
 
 class SmallEncoder(nn.Module):
     """A small convolutional encoder for CPU training: a stride-4 stem, then one stride-2 stage
     (two 3x3 convs) per scale. Trained from scratch with the decoder."""
 
-    def __init__(self, config: ImageEncoderConfig):
+    def __init__(self, config: ImageEncoderConfig, norm: Norm = "batch"):
         super().__init__()
         c = config.channels
-        self.stem = nn.Sequential(conv_bn_relu(3, c[0] // 2, 2), conv_bn_relu(c[0] // 2, c[0], 2))
+        self.stem = nn.Sequential(conv_norm_relu(3, c[0] // 2, 2, norm), conv_norm_relu(c[0] // 2, c[0], 2, norm))
         self.stages = nn.ModuleList(
-            nn.Sequential(conv_bn_relu(cin, cout, 2), conv_bn_relu(cout, cout)) for cin, cout in zip(c, c[1:])
+            nn.Sequential(conv_norm_relu(cin, cout, 2, norm), conv_norm_relu(cout, cout, 1, norm))
+            for cin, cout in zip(c, c[1:])
         )
         self.channels = list(c)
         self.register_buffer("mean", torch.tensor([0.5, 0.5, 0.5]).view(1, 3, 1, 1), persistent=False)
@@ -90,5 +97,5 @@ class ClipVitEncoder(nn.Module):
         return features
 
 
-def image_encoder(config: ImageEncoderConfig) -> nn.Module:
-    return ClipVitEncoder(config) if config.kind == "clip" else SmallEncoder(config)
+def image_encoder(config: ImageEncoderConfig, norm: Norm = "batch") -> nn.Module:
+    return ClipVitEncoder(config) if config.kind == "clip" else SmallEncoder(config, norm)

@@ -163,3 +163,20 @@ def test_a_missing_clip_folder_names_the_key(tmp_path):
     config = ModelConfig(image_encoder={"kind": "clip", "model": str(tmp_path / "no-clip")}, text_encoder=LEARNED)
     with pytest.raises(ModelError, match="image_encoder.model: the folder .* does not exist"):
         CLIPUNet(config)
+
+
+def test_group_norm_predicts_the_same_in_training_and_inference_whatever_the_batch(tmp_path):
+    torch.manual_seed(2)
+    images = torch.rand(4, 3, 48, 48)
+    categories = ["vase", "book", "laptop", "vase"]
+    grouped = CLIPUNet(ModelConfig(**TINY, norm="group"))
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in grouped.modules())
+    with torch.no_grad():
+        training = grouped.train()(images, categories)
+        alone = grouped.eval()(images[:1], categories[:1])
+    assert torch.allclose(training[:1], alone, atol=1e-5)  # one sample's answer does not depend on its batch
+    batch = CLIPUNet(ModelConfig(**TINY)).train()
+    with torch.no_grad():
+        assert not torch.allclose(batch(images, categories)[:1], batch(images[:1], categories[:1]), atol=1e-5)
+    reloaded = from_pretrained(save_pretrained(grouped.eval(), tmp_path / "g"))
+    assert reloaded.config.norm == "group" and torch.equal(reloaded(images, categories), grouped(images, categories))
