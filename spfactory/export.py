@@ -13,6 +13,8 @@ from pathlib import Path
 import webdataset as wds
 
 from spfactory.core.masks import mask_area
+from spfactory.core.paths import safe_name
+from spfactory.core.sample import check_schema_version
 from spfactory.data import shard_paths
 
 
@@ -30,9 +32,10 @@ def export_coco(
     # the files as stored (bytes): copied, not decoded and re-encoded
     for raw in wds.WebDataset(shard_paths(run, split), shardshuffle=False, empty_check=False):
         meta = json.loads(raw["json"])
+        check_schema_version(meta)
         if "orig.jpg" not in raw:
             raise ValueError(f"{run}: sample {meta['key']} has no image with the object (orig.jpg) to export")
-        file_name = f"{meta['key']}.jpg"
+        file_name = f"{safe_name(meta['key'])}.jpg"  # keys come from the shards: never a path
         (destination / "images" / file_name).write_bytes(raw["orig.jpg"])
         (destination / "empty" / file_name).write_bytes(raw["jpg"])
         image_id = len(images) + 1

@@ -6,11 +6,13 @@ import html
 import random
 import shutil
 from pathlib import Path
+from urllib.parse import quote
 
 import cv2
 import numpy as np
 import webdataset as wds
 
+from spfactory.core.paths import safe_name
 from spfactory.data import decode_sample, shard_paths
 
 TARGET_COLOUR = np.array([255, 40, 40])  # red: where the object was (the SP target)
@@ -68,14 +70,17 @@ def sample_tile(sample: dict) -> np.ndarray:
     """[with object | input + SP target | receptacles + upward surfaces (or the bare input)
     | placement labels, where render-sim wrote them], captioned."""
     panels = [sample["image_with_object"] if sample["image_with_object"] is not None else sample["image"]]
-    panels.append(overlay_target(sample["image"], sample["target"]))
-    if sample["receptacle_ids"] is not None:
-        panels.append(overlay_receptacles(sample["image"], sample["receptacle_ids"], sample["surface"]))
-    else:  # no receptacle labels (real images): show the input itself, e.g. to judge inpainting
-        panels.append(sample["image"])
-    if sample.get("placement") is not None:
-        panels.append(overlay_placement(sample["image"], sample["placement"], sample["geometry"], sample["reachable"]))
-    scale = TILE_HEIGHT / sample["image"].shape[0]
+    if sample["image"] is not None:  # else a download- or load-only output: the picture is all there is
+        panels.append(overlay_target(sample["image"], sample["target"]))
+        if sample["receptacle_ids"] is not None:
+            panels.append(overlay_receptacles(sample["image"], sample["receptacle_ids"], sample["surface"]))
+        else:  # no receptacle labels (real images): show the input itself, e.g. to judge inpainting
+            panels.append(sample["image"])
+        if sample.get("placement") is not None:
+            panels.append(
+                overlay_placement(sample["image"], sample["placement"], sample["geometry"], sample["reachable"])
+            )
+    scale = TILE_HEIGHT / panels[0].shape[0]
     panels = [cv2.resize(p, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) for p in panels]
     strip = np.concatenate(panels, 1)
     caption = np.full((22, strip.shape[1], 3), 30, np.uint8)
@@ -110,7 +115,7 @@ def make_gallery(output: str | Path, split: str | None = None, count: int = 24, 
     tiles = [sample_tile(s) for s in samples]
     rows = []
     for sample, tile in zip(samples, tiles):
-        name = f"tiles/{sample['key']}.png"
+        name = f"tiles/{safe_name(sample['key'])}.png"  # keys come from the shards: never a path
         cv2.imwrite(str(folder / name), tile[..., ::-1])
         rows.append((sample, name))
     columns = 2 if tiles[0].shape[1] > 400 else 4
@@ -132,7 +137,7 @@ def _html(output: Path, rows: list[tuple[dict, str]]) -> str:
         meta = sample["meta"]
         receptacles = ", ".join(sorted({r["category"] for r in meta.get("receptacles", [])})) or "none"
         items.append(
-            f'<figure><img src="{name}" loading="lazy"><figcaption><b>{html.escape(str(sample["category"]))}</b> '
+            f'<figure><img src="{html.escape(quote(name))}" loading="lazy"><figcaption><b>{html.escape(str(sample["category"]))}</b> '
             f"&middot; {html.escape(sample['key'])} &middot; {meta['split']} &middot; source "
             f"{html.escape(meta['source']['uri'])} &middot; receptacles: {html.escape(receptacles)}</figcaption></figure>"
         )

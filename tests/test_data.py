@@ -1,14 +1,17 @@
+import io
 import json
+import tarfile
 from pathlib import Path
 
 import datasets
 import jsonschema
 import numpy as np
+import pytest
 import torch
 import webdataset as wds
 
 from spfactory.core.masks import decode_rle
-from spfactory.data import SPDataset, collate, shard_paths
+from spfactory.data import SampleFormatError, SPDataset, collate, shard_paths
 from spfactory.synthetic import DrawTabletop
 from tests.conftest import synthetic_recipe
 
@@ -100,11 +103,37 @@ def test_collate_keeps_mixed_or_missing_values_as_lists():
 
 
 def test_rank_and_world_size_are_checked(synthetic_run):
-    import pytest
-
     with pytest.raises(ValueError, match="give both rank and world_size"):
         SPDataset(synthetic_run, split=None, rank=1)
     with pytest.raises(ValueError, match=r"rank must be in \[0, world_size\)"):
         SPDataset(synthetic_run, split=None, rank=3, world_size=2)
     with pytest.warns(UserWarning, match="some ranks read nothing"):
         SPDataset(synthetic_run, split=None, rank=0, world_size=50)
+
+
+def rewritten_shard(shard: str, folder: Path, change) -> str:
+    """A copy of `shard` with `change(meta)` applied to every sample's JSON."""
+    out = folder / Path(shard).name
+    with tarfile.open(shard) as source, tarfile.open(out, "w") as target:
+        for member in source.getmembers():
+            data = source.extractfile(member).read()
+            if member.name.endswith(".json"):
+                meta = json.loads(data)
+                change(meta)
+                data = json.dumps(meta).encode()
+            member.size = len(data)
+            target.addfile(member, io.BytesIO(data))
+    return str(out)
+
+
+def test_readers_check_the_sample_format_version(synthetic_run, tmp_path):
+    shard = shard_paths(synthetic_run, "val")[0]
+    assert {json.loads(raw["json"])["schema_version"] for raw in wds.WebDataset(shard, shardshuffle=False)} == {1}
+    newer = rewritten_shard(shard, tmp_path, lambda meta: meta.update(schema_version=2))
+    with pytest.raises(
+        SampleFormatError, match=r"is in sample format version 2, and this spfactory \(.*\) reads version 1"
+    ):
+        next(iter(SPDataset([newer])))
+    (tmp_path / "older").mkdir()
+    older = rewritten_shard(shard, tmp_path / "older", lambda meta: meta.pop("schema_version"))  # before it was written
+    assert [s["key"] for s in SPDataset([older])] == [s["key"] for s in SPDataset([shard])]

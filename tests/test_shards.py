@@ -1,10 +1,12 @@
+import json
+
 import numpy as np
 import pytest
 import webdataset as wds
 from pydantic import ValidationError
 
 from spfactory.core.masks import encode_rle
-from spfactory.core.sample import Sample
+from spfactory.core.sample import SCHEMA_VERSION, Sample
 from spfactory.core.shards import ShardWriter, sha256_of
 
 PROVENANCE = {"recipe": "t", "recipe_hash": "0", "spfactory_version": "0", "stages": []}
@@ -65,7 +67,7 @@ def test_lossless_files_read_back_exactly_with_plain_webdataset(tmp_path):
     assert [r["__key__"] for r in read] == ["s0000", "s0001", "s0002"]
     for original, back in zip(samples, read):
         assert np.array_equal(back["png"], original.files["png"])
-        assert back["json"] == original.meta
+        assert back["json"] == {**original.meta, "schema_version": SCHEMA_VERSION}
 
 
 def test_the_same_samples_give_byte_identical_shards(tmp_path):
@@ -84,3 +86,26 @@ def test_a_sample_that_breaks_the_schema_is_refused(tmp_path):
     del bad.meta["objects"][0]["mask"]
     with pytest.raises(ValidationError, match="mask"):
         writer.write(bad)
+
+
+def test_the_json_is_the_validated_sample_with_its_schema_version_and_nothing_added(tmp_path):
+    writer = ShardWriter(tmp_path, "shards", "t", "train", max_samples=100, max_bytes=10**9)
+    sample = make_sample(1)
+    sample.meta["objects"][0]["score"] = None  # set, though to the default: kept
+    writer.write(sample)
+    (shard,) = writer.close()
+    (written,) = wds.WebDataset(str(tmp_path / shard.path), shardshuffle=False)
+    meta = json.loads(written["json"])
+    assert meta["schema_version"] == SCHEMA_VERSION == 1
+    assert meta == {**sample.meta, "schema_version": 1}  # no defaults filled in: no receptacles, camera, extra
+    assert meta["objects"][0]["bbox"] == [3.0, 2.0, 5.0, 6.0] and "receptacles" not in meta
+
+
+def test_keys_that_are_paths_or_break_the_format_are_refused(tmp_path):
+    writer = ShardWriter(tmp_path, "shards", "t", "train", max_samples=100, max_bytes=10**9)
+    for key in ("../escape", "/etc/escape", "a/b", "a\\b", "with.dot", ".hidden", "~mark", "", "tab\there", "k" * 201):
+        bad = make_sample(0)
+        bad.key = bad.meta["key"] = key
+        with pytest.raises(ValueError, match="is not a plain file name"):
+            writer.write(bad)
+    assert writer.close() == [] and not list(tmp_path.rglob("*.tar*"))

@@ -1,8 +1,11 @@
 import cv2
 import numpy as np
+from typer.testing import CliRunner
 
+from spfactory.cli import app
 from spfactory.data import SPDataset
-from spfactory.show import TARGET_COLOUR, make_gallery, overlay_target, pick_samples
+from spfactory.show import TARGET_COLOUR, TILE_HEIGHT, make_gallery, overlay_target, pick_samples
+from tests.build.conftest import BLUE, RED, encode, halves, near, run_build
 
 
 def test_gallery_writes_a_sheet_tiles_and_a_page(synthetic_run):
@@ -36,3 +39,25 @@ def test_target_overlay_tints_exactly_the_target_interior():
 def test_gallery_of_a_split_shows_only_that_split(synthetic_run):
     keys = {s["key"] for s in SPDataset(synthetic_run, split="val")}
     assert {s["key"] for s in pick_samples(synthetic_run, "val", 100, 0)} == keys
+
+
+def test_a_load_only_output_is_read_and_shown(tmp_path):
+    """`build` with `load` (or `download`) alone writes the pictures only: no input without the
+    object, no masks. Valid shards: read and shown as they are."""
+    root = tmp_path / "photos"
+    root.mkdir()
+    (root / "a.png").write_bytes(encode(halves(48, 32), "PNG"))
+    (root / "b.png").write_bytes(encode(halves(20, 40), "PNG"))
+    output = run_build(
+        tmp_path / "out", {"kind": "image_folder", "root": str(root), "val_fraction": 0}, [{"stage": "load"}]
+    ).output
+    samples = sorted(SPDataset(output, split=None), key=lambda s: s["meta"]["source"]["uri"])
+    assert [s["image_with_object"].shape for s in samples] == [(32, 48, 3), (40, 20, 3)]
+    assert all(s["image"] is None and s["target"] is None and s["objects"] == [] for s in samples)
+    assert near(samples[0]["image_with_object"][16, 2], RED) and near(samples[0]["image_with_object"][16, 45], BLUE)
+    tensors = next(iter(SPDataset(output, split=None, as_tensors=True)))
+    assert tensors["image_with_object"].shape[0] == 3 and tensors["image"] is None
+    result = CliRunner().invoke(app, ["show", str(output)])
+    assert result.exit_code == 0, result.output
+    tiles = sorted((output / "gallery" / "tiles").glob("*.png"))
+    assert len(tiles) == 2 and {cv2.imread(str(t)).shape[0] for t in tiles} == {22 + TILE_HEIGHT}

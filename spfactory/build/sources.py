@@ -32,6 +32,7 @@ from spfactory.build.images import ImageError, ImageParams, decode_image, set_im
 from spfactory.build.vocabulary import PROMPTS
 from spfactory.core import registry
 from spfactory.core.engine import Source, Stage, StageCheckError, Task, chunk_tasks
+from spfactory.core.paths import inside
 from spfactory.core.recipe import Params, RecipeError
 from spfactory.core.registry import register_source, register_stage
 from spfactory.core.sample import Reject, Sample, hashed_key
@@ -94,6 +95,7 @@ class ImageFolder(LocalSource):
 
     def read(self, task: Task) -> Iterator[Sample]:
         for relative in task.items:
+            inside(self.params.root, relative)  # found under root by plan(); a task from elsewhere may not leave it
             yield new_sample("file", os.path.join(self.params.root, relative))
 
     def read_bytes(self, sample: Sample) -> bytes:
@@ -244,17 +246,23 @@ class CocoSource(LocalSource):
                 mapped[cat["id"]] = ours
         return mapped
 
+    def _images(self) -> Path:
+        return Path(self.params.images) if self.params.images else Path(self.params.annotations).parent / "images"
+
     def read(self, task: Task) -> Iterator[Sample]:
-        root = Path(self.params.images) if self.params.images else Path(self.params.annotations).parent / "images"
         for item in task.items:
             image = item["image"]
-            uri = os.path.join(root, image["file_name"])
+            uri = os.path.join(self._images(), image["file_name"])
             sample = new_sample("coco", uri, coco_image=image, ground_truth=item["ground_truth"])
             sample.meta["width"], sample.meta["height"] = image["width"], image["height"]  # `load` checks the file
             yield sample
 
     def read_bytes(self, sample: Sample) -> bytes:
-        return Path(sample.meta["source"]["uri"]).read_bytes()
+        name = sample.meta["extra"]["coco_image"]["file_name"]
+        try:  # the annotation file may come from anyone: its file names stay inside the images folder
+            return inside(self._images(), name).read_bytes()
+        except ValueError as error:
+            raise ImageError(f"file_name {error}") from None
 
 
 def _ground_truth(ann: dict, category: str, width: int, height: int) -> dict:

@@ -21,7 +21,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 1  # of the sample format; readers refuse samples of another (newer) version
 
 
 class _Strict(BaseModel):
@@ -86,7 +86,11 @@ class Provenance(_Strict):
 
 
 class SampleMeta(_Strict):
-    schema_version: Literal[1] = SCHEMA_VERSION
+    schema_version: Literal[1] = Field(
+        SCHEMA_VERSION,
+        description="version of this format, in every sample spfactory writes; readers refuse other versions "
+        "(a sample without it is version 1)",
+    )
     key: str
     width: int
     height: int
@@ -121,6 +125,23 @@ class Reject:
     reason: str
     detail: dict[str, Any] = field(default_factory=dict)
     stage: str = ""
+
+
+class SampleFormatError(ValueError):
+    """A sample in a format version this spfactory does not read."""
+
+
+def check_schema_version(meta: dict) -> None:
+    """Refuse a sample of another format version (samples written before the version was recorded are 1)."""
+    version = meta.get("schema_version", 1)
+    if version != SCHEMA_VERSION:
+        from spfactory import __version__
+
+        raise SampleFormatError(
+            f"sample {meta.get('key')!r} is in sample format version {version!r}, and this spfactory ({__version__}) "
+            f"reads version {SCHEMA_VERSION}: read it with the spfactory that wrote it (its manifest.json names the "
+            "version), or upgrade spfactory (pip install --upgrade spfactory)"
+        )
 
 
 def hashed_key(*parts: object) -> str:

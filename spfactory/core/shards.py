@@ -16,7 +16,8 @@ import cv2
 import numpy as np
 import webdataset as wds
 
-from spfactory.core.sample import Sample, SampleMeta
+from spfactory.core.paths import MAX_NAME, safe_name
+from spfactory.core.sample import SCHEMA_VERSION, Sample, SampleMeta
 
 JPEG_QUALITY = 95
 
@@ -94,8 +95,17 @@ class ShardWriter:
 
     def write(self, sample: Sample) -> int:
         """Write one sample; returns the bytes it takes in the tar."""
-        SampleMeta.model_validate(sample.meta)
-        record = {"__key__": sample.key, "json": encode_file("json", sample.meta)}
+        if safe_name(sample.key) != sample.key or "." in sample.key:
+            # tar members are named <key>.<ext>: a key with a '/' is a path that readers would
+            # write outside their folder, and WebDataset cuts keys at the first dot
+            raise ValueError(
+                f"key {sample.key!r} is not a plain file name: a key has no '/', '\\', '.', leading '~' or "
+                f"control characters, and at most {MAX_NAME} characters"
+            )
+        # the validated model, not the raw dict: it carries schema_version; fields left unset
+        # stay out, so the JSON is otherwise what the producer made
+        meta = SampleMeta.model_validate({**sample.meta, "schema_version": SCHEMA_VERSION})
+        record = {"__key__": sample.key, "json": encode_file("json", meta.model_dump(mode="json", exclude_unset=True))}
         for ext, value in sample.files.items():
             record[ext] = encode_file(ext, value)
         if self._tar is not None and (self._count >= self.max_samples or self._bytes >= self.max_bytes):

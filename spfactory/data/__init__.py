@@ -7,11 +7,14 @@
 Each sample is a dict: `image` (the scene without the object), `image_with_object`, `target`
 (the SP mask: union of the objects' masks), `category`, `objects` (with decoded masks),
 `receptacles`, `receptacle_ids`, `surface`, `depth` (metres), `camera`, `key`, `meta`, and the
-render-sim placement labels `placement`, `geometry`, `reachable` (None where a sample has none).
+render-sim placement labels `placement`, `geometry`, `reachable` (None where a sample has none;
+an output of `download` or `load` alone has `image_with_object` only: `image` and `target` are None).
+A sample of a newer format version (`schema_version`) raises `SampleFormatError`.
 Shards are split explicitly: first across ranks (distributed training), then across DataLoader
 workers, after a seeded shuffle of the shard list that changes with `set_epoch`."""
 
+from spfactory.core.sample import SampleFormatError
 from spfactory.data.dataset import SPDataset, collate, shard_paths
 from spfactory.data.decode import decode_sample
 
-__all__ = ["SPDataset", "collate", "decode_sample", "shard_paths"]
+__all__ = ["SPDataset", "SampleFormatError", "collate", "decode_sample", "shard_paths"]

@@ -12,6 +12,7 @@ import numpy as np
 import torch
 import webdataset as wds
 
+from spfactory.core.paths import inside
 from spfactory.data.decode import decode_sample
 
 
@@ -26,7 +27,10 @@ def shard_paths(output: str | Path, split: str | None = None) -> list[str]:
     if not shards:
         splits = sorted({s["split"] for s in manifest["shards"]})
         raise FileNotFoundError(f"{output} has no shards for split {split!r}; it has: {', '.join(splits) or 'none'}")
-    return [str(output / s["path"]) for s in shards]
+    try:  # a manifest may come with shards from anyone: its paths stay inside the output
+        return [str(inside(output, s["path"])) for s in shards]
+    except ValueError as error:
+        raise ValueError(f"{manifest_path}: shard path {error}") from None
 
 
 def _rank_and_world(rank: int | None, world_size: int | None) -> tuple[int, int]:

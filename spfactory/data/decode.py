@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 
 from spfactory.core.masks import decode_rle
+from spfactory.core.sample import check_schema_version
 
 # Optional per-view masks (uint8 PNG, 255 = inside), decoded to bool arrays under these names.
 MASK_FILES = ("surface", "placement", "geometry", "reachable")
@@ -29,15 +30,20 @@ def decode_sample(raw: dict, as_tensors: bool = False) -> dict:
 
     With `as_tensors`, images become float CHW tensors in [0, 1] and masks float 1xHxW."""
     meta = json.loads(raw["json"])
-    objects = [{**o, "mask": decode_rle(o["mask"])} for o in meta["objects"]]
-    shape = (meta["height"], meta["width"])
-    target = np.zeros(shape, bool)
-    for obj in objects:
-        target |= obj["mask"]
+    check_schema_version(meta)
+    objects = [{**o, "mask": decode_rle(o["mask"]) if "mask" in o else None} for o in meta["objects"]]
+    # a download- or load-only output has the picture alone (orig.jpg): no input, so no target either
+    image = raw.get("jpg", raw.get("png"))
+    target = None
+    if image is not None:
+        target = np.zeros((meta["height"], meta["width"]), bool)
+        for obj in objects:
+            if obj["mask"] is not None:
+                target |= obj["mask"]
     camera = meta.get("camera")
     sample = {
         "key": raw["__key__"],
-        "image": _rgb(raw["jpg"] if "jpg" in raw else raw["png"]),
+        "image": None if image is None else _rgb(image),
         "image_with_object": _rgb(raw["orig.jpg"]) if "orig.jpg" in raw else None,
         "target": target,
         "category": meta.get("category") or (objects[0]["category"] if objects else None),

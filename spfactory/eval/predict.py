@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 
 from spfactory.build.images import ImageError, decode_image
+from spfactory.core.paths import safe_name
 from spfactory.eval.methods import ClipUNet, ClipUNetParams
 from spfactory.eval.report import PREDICTION_COLOUR, overlay
 
@@ -55,8 +56,8 @@ def predict_images(
             results.append(Prediction(path, error=str(error)))
             continue
         mask = method.predict([{"image": rgb, "category": category, "key": path.stem}])[0]
-        stem = output / path.stem
-        mask_path, overlay_path = stem.with_suffix(".mask.png"), stem.with_suffix(".overlay.png")
+        name = safe_name(path.stem)  # never a path: the stem of "..png" is "."
+        mask_path, overlay_path = output / f"{name}.mask.png", output / f"{name}.overlay.png"
         cv2.imwrite(str(mask_path), mask.astype(np.uint8) * 255)
         cv2.imwrite(str(overlay_path), overlay(rgb, mask, PREDICTION_COLOUR)[..., ::-1])
         results.append(Prediction(path, mask_path, overlay_path, float(mask.mean())))

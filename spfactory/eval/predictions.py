@@ -18,21 +18,20 @@ import re
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
-from urllib.parse import quote
 
 import cv2
 import numpy as np
 
+from spfactory.core.paths import inside, is_one_name, safe_name
+
 FOLDER = "predictions"
 SAMPLES = "samples.jsonl"
 IMAGES = "images"
-_SAFE_KEY = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]*")
 
 
 def file_name(key: str) -> str:
-    """A file name for a sample key: the key itself where it is safe, else '~' + its percent-encoding
-    (reversible, so two keys never share a file; safe names never start with '~')."""
-    return f"{key}.png" if _SAFE_KEY.fullmatch(key) else f"~{quote(key, safe='')}.png"
+    """A file name for a sample key (keys come from shards, so never a path: see safe_name)."""
+    return f"{safe_name(key)}.png"
 
 
 def _method_folders(labels: list[str]) -> dict[str, str]:
@@ -128,18 +127,23 @@ def read_predictions(eval_folder: str | Path) -> SavedPredictions:
         saved = json.loads(report_path.read_text()).get("predictions")
     except json.JSONDecodeError as error:
         raise ValueError(f"{report_path}: not valid JSON ({error})") from None
-    if not saved or not (folder / saved["samples"]).is_file():
-        raise ValueError(
-            f"{folder}: the eval saved no predictions; run it again with them: "
-            "spfactory eval RECIPE --set save_predictions=true"
-        )
-    samples = {}
-    for line in (folder / saved["samples"]).read_text().splitlines():
-        sample = json.loads(line)
-        samples[sample["key"]] = sample
-    return SavedPredictions(
-        eval_folder=folder,
-        samples=samples,
-        images=folder / saved["images"],
-        methods={label: folder / path for label, path in saved["methods"].items()},
+    unsaved = ValueError(
+        f"{folder}: the eval saved no predictions; run it again with them: "
+        "spfactory eval RECIPE --set save_predictions=true"
     )
+    if not saved:
+        raise unsaved
+    try:  # an eval folder may come from anyone: nothing it names is read from outside it
+        index, images = inside(folder, saved["samples"]), inside(folder, saved["images"])
+        methods = {label: inside(folder, path) for label, path in saved["methods"].items()}
+    except ValueError as error:
+        raise ValueError(f"{report_path}: predictions: {error}") from None
+    if not index.is_file():
+        raise unsaved
+    samples = {}
+    for line in index.read_text().splitlines():
+        sample = json.loads(line)
+        if not is_one_name(sample["file"]):
+            raise ValueError(f"{index}: sample {sample['key']!r}: {sample['file']!r} is not a file name in its folder")
+        samples[sample["key"]] = sample
+    return SavedPredictions(eval_folder=folder, samples=samples, images=images, methods=methods)

@@ -155,3 +155,24 @@ def test_cli_create_prints_the_study_and_exits_2_on_bad_input(study_eval, tmp_pa
     assert f"serve it with: spfactory study serve {tmp_path / 's'}" in done.output
     done = runner.invoke(app, ["study", "create", str(study_eval), "--out", str(tmp_path / "t"), "--images", "99"])
     assert done.exit_code == 2 and done.output.startswith("spfactory: --images 99") and "Traceback" not in done.output
+
+
+def test_create_reads_nothing_outside_the_eval_folders(study_eval, tmp_path):
+    """An eval folder may come from someone else: its index and report.json name files in it only."""
+    outside = tmp_path / "private.png"
+    cv2.imwrite(str(outside), np.zeros((40, 40, 3), np.uint8))
+    hostile = tmp_path / "hostile"
+    shutil.copytree(study_eval, hostile)
+    index = hostile / "predictions" / "samples.jsonl"
+    lines = [json.loads(line) for line in index.read_text().splitlines()]
+    lines[0]["file"] = "../../../private.png"  # from predictions/images/: the file above
+    index.write_text("".join(json.dumps(line) + "\n" for line in lines))
+    with pytest.raises(StudyError, match=r"samples.jsonl: sample 'view-00': '../../../private.png' is not a file name"):
+        create_study([hostile], tmp_path / "s1", images=12, per_annotator=4)
+    shutil.copyfile(study_eval / "predictions" / "samples.jsonl", index)
+    report = json.loads((hostile / "report.json").read_text())
+    report["predictions"]["images"] = str(tmp_path)  # absolute: the folder holding private.png
+    (hostile / "report.json").write_text(json.dumps(report))
+    with pytest.raises(StudyError, match=r"report.json: predictions: '/.*' is not a relative path inside"):
+        create_study([hostile], tmp_path / "s2", images=12, per_annotator=4)
+    assert not (tmp_path / "s1").exists() and not (tmp_path / "s2").exists()
