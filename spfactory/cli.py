@@ -34,7 +34,12 @@ ExecutorOption = Annotated[
     ),
 ]
 OverwriteOption = Annotated[
-    bool, typer.Option("--overwrite", help="delete an output folder made by a different recipe and start again")
+    bool,
+    typer.Option(
+        "--overwrite",
+        help="delete an output folder made by spfactory (another recipe or version) and start again; "
+        "never a folder spfactory did not make, nor one a run is writing",
+    ),
 ]
 
 
@@ -81,6 +86,12 @@ def _run(
     )
     if stats["samples"]:
         typer.echo(f"look at them with: spfactory show {out}")
+    if stats["tasks"]["failed"]:
+        _fail(
+            f"{stats['tasks']['failed']} tasks failed: their worker process died in every attempt (the reasons are "
+            f"in {out / 'rejects.jsonl'}, stage 'worker'); run the same command again to retry them",
+            code=1,
+        )
 
 
 @app.command("render-sim")
@@ -158,7 +169,7 @@ def show(
 
     try:
         sheet, page = make_gallery(output, split=split, count=count, seed=seed)
-    except FileNotFoundError as error:
+    except (FileNotFoundError, ValueError) as error:  # ValueError: a sample it cannot read, and why
         _fail(str(error))
     except OSError as error:
         _fail(f"cannot write the gallery: {error.strerror}: {error.filename}")

@@ -10,10 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from typer.testing import CliRunner
 
+import spfactory
+from spfactory.cli import app
 from spfactory.core import registry
-from spfactory.core.engine import OutputConflict, Stage, derive_seed, run_recipe
+from spfactory.core.engine import OutputConflict, Stage, derive_seed, run_recipe, task_marker
 from spfactory.core.recipe import recipe_model
+from spfactory.core.sample import SCHEMA_VERSION
 from spfactory.data import SPDataset
 from tests.conftest import SYNTHETIC_RECIPE, synthetic_recipe
 
@@ -33,7 +37,7 @@ def test_a_run_writes_shards_manifest_stats_and_rejects(synthetic_run):
     m = manifest(synthetic_run)
     stats = json.loads((synthetic_run / "stats.json").read_text())
     rejects = [json.loads(line) for line in (synthetic_run / "rejects.jsonl").read_text().splitlines()]
-    assert m["complete"] and stats["tasks"] == {"planned": 4, "finished": 4, "ran": 4}
+    assert m["complete"] and stats["tasks"] == {"planned": 4, "finished": 4, "ran": 4, "failed": 0}
     # nothing disappears: every picture is either a sample or a reject
     assert stats["samples"] + stats["rejected"] == 60 == stats["stages"]["source"]["items_out"]
     assert len(rejects) == stats["rejected"] > 0
@@ -104,12 +108,23 @@ def test_output_of_another_recipe_is_refused_unless_overwrite(synthetic_run, tmp
         run_recipe(other, progress=False)
     run_recipe(other, overwrite=True, progress=False)
     assert manifest(output)["recipe"]["seed"] == 99
+
+
+def test_a_folder_spfactory_did_not_make_is_refused_even_with_overwrite(tmp_path):
     stranger = tmp_path / "not-ours"
-    stranger.mkdir()
-    (stranger / "thesis.tex").write_text("keep me")
-    with pytest.raises(OutputConflict, match="not made by spfactory"):
-        run_recipe(synthetic_recipe(stranger), progress=False)
-    assert (stranger / "thesis.tex").exists()
+    (stranger / "sub").mkdir(parents=True)
+    (stranger / "notes.txt").write_text("keep me")
+    (stranger / "sub" / "data.bin").write_bytes(b"\0\1")
+    for overwrite in (False, True):
+        with pytest.raises(OutputConflict, match="was not made by spfactory") as refusal:
+            run_recipe(synthetic_recipe(stranger), overwrite=overwrite, progress=False)
+        assert "--overwrite" not in str(refusal.value)
+    assert sorted(p.relative_to(stranger).as_posix() for p in stranger.rglob("*")) == [
+        "notes.txt",
+        "sub",
+        "sub/data.bin",
+    ]
+    assert (stranger / "notes.txt").read_text() == "keep me"
 
 
 @pytest.mark.slow
@@ -173,6 +188,9 @@ class Faulty(Stage):
             elif picture % 10 == 4:
                 del sample.meta["objects"][0]["mask"]  # breaks the sample schema
                 yield sample
+            elif picture % 10 == 5:  # a key that is a path: out of the folder, or absolute
+                sample.key = sample.meta["key"] = ("../" if picture % 20 == 5 else "/") + sample.key
+                yield sample
             else:
                 yield sample
 
@@ -191,21 +209,24 @@ def test_faulty_stages_become_rejects_with_reasons_and_the_run_goes_on(faulty_st
     stages = [{"stage": "draw_tabletop", "size": 32}, {"stage": "faulty_for_test"}]
     stats = run_recipe(synthetic_recipe(output, stages=stages), progress=False)
     rejects = [json.loads(line) for line in (output / "rejects.jsonl").read_text().splitlines()]
-    reasons = {int(r["key"].removeprefix("synthetic")): r for r in rejects}
+    reasons = {int(r["key"].rsplit("synthetic", 1)[1]): r for r in rejects}
     assert stats["samples"] + stats["rejected"] == 60 + 6  # pictures x3 give a second copy of a key
     for picture, reject in reasons.items():
+        path = ("../" if picture % 20 == 5 else "/") + f"synthetic{picture:08d}"
         expected = {
             1: ("faulty_for_test", f"RuntimeError: cannot handle picture {picture}"),
             2: ("faulty_for_test", "dropped without a reason"),
             3: ("write", f"duplicate key 'synthetic{picture:08d}': a sample with this key was already written"),
+            5: ("write", f"invalid sample: key '{path}' is not a plain file name: a key has no '/', "),
         }.get(picture % 10)
         if expected:
-            assert (reject["stage"], reject["reason"]) == expected
+            assert (reject["stage"], reject["reason"][: len(expected[1])]) == expected
         else:
             assert picture % 10 == 4 and reject["stage"] == "write" and reject["reason"].startswith("invalid sample")
-    assert {p % 10 for p in reasons} == {1, 2, 3, 4}
+    assert {p % 10 for p in reasons} == {1, 2, 3, 4, 5}
     keys = [s["key"] for s in SPDataset(output, split=None)]
-    assert len(keys) == len(set(keys)) == 60 - 6 * 3  # every x1, x2 and x4 is gone; x3 kept once
+    assert len(keys) == len(set(keys)) == 60 - 6 * 4  # every x1, x2, x4 and x5 is gone; x3 kept once
+    assert not list(tmp_path.glob("*synthetic*")) and not list(output.glob("*synthetic*"))
 
 
 def test_a_damaged_marker_or_shard_makes_its_task_run_again(synthetic_run, tmp_path):
@@ -239,3 +260,102 @@ def test_overwrite_starts_again_and_the_description_does_not_matter(tmp_path):
     with pytest.raises(OutputConflict, match=r"changed: seed, stages\.0\.size"):
         stages = [{"stage": "draw_tabletop", "size": 32}, SYNTHETIC_RECIPE["stages"][1]]
         run_recipe(synthetic_recipe(output, seed=1, stages=stages), progress=False)
+
+
+def test_a_resume_by_another_spfactory_version_is_refused(tmp_path):
+    output = tmp_path / "run"
+    recipe = synthetic_recipe(output)
+    run_recipe(recipe, progress=False)
+    marker = output / ".spfactory" / "tasks" / "train-000001.json"
+    data = json.loads(marker.read_text())
+    assert (data["spfactory_version"], data["schema_version"]) == (spfactory.__version__, SCHEMA_VERSION)
+    for made_by, named in (({"spfactory_version": "0.0.9"}, "spfactory 0.0.9"), ({}, "an spfactory that recorded no")):
+        older = {k: v for k, v in data.items() if k not in ("spfactory_version", "schema_version")}
+        marker.write_text(json.dumps({**older, **made_by}))
+        with pytest.raises(OutputConflict, match=f"holds shards made by {named}") as refusal:
+            run_recipe(recipe, progress=False)
+        assert str(refusal.value).endswith(
+            "Pass --overwrite to delete it and start again, or choose a new output folder."
+        )
+    assert run_recipe(recipe, overwrite=True, progress=False)["tasks"]["ran"] == 4
+
+
+@pytest.fixture
+def fault_stages(tmp_path, monkeypatch):
+    """tests/fault_stages.py as another package's components: a distribution with an entry point
+    on the path of this process, of its pool workers and of its subprocesses."""
+    site = tmp_path / "site"
+    info = site / "spfactory_fault_stages-0.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: spfactory-fault-stages\nVersion: 0\n")
+    (info / "entry_points.txt").write_text("[spfactory.components]\nfaults = tests.fault_stages\n")
+    monkeypatch.syspath_prepend(str(site))
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(site), str(ROOT)]))
+    monkeypatch.setattr(registry, "_loaded", False)
+    recipe_model.cache_clear()
+    yield
+    for name in ("crash_for_test", "gate_for_test"):
+        registry._registry["stage"].pop(name, None)
+    sys.modules.pop("tests.fault_stages", None)  # so the next use registers them again
+    recipe_model.cache_clear()
+
+
+@pytest.mark.slow  # worker processes start: about 5-15 s on 2 cores
+def test_overwrite_is_refused_while_a_run_writes_the_output(fault_stages, tmp_path):
+    output = tmp_path / "busy"
+    gate = {"stage": "gate_for_test", "reached": str(tmp_path / "reached"), "opens": str(tmp_path / "open")}
+    recipe = tmp_path / "busy.yaml"
+    recipe.write_text(
+        yaml.safe_dump({**SYNTHETIC_RECIPE, "output": str(output), "stages": [gate, *SYNTHETIC_RECIPE["stages"]]})
+    )
+    first = subprocess.Popen(
+        [sys.executable, "-m", "spfactory", "build", str(recipe)],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        deadline = time.time() + 60
+        while not (tmp_path / "reached").exists() and time.time() < deadline:
+            time.sleep(0.02)
+        assert (tmp_path / "reached").exists(), first.stderr.read().decode() if first.poll() is not None else "no start"
+        second = CliRunner().invoke(app, ["build", str(recipe), "--overwrite"])
+        assert second.exit_code == 2 and "another spfactory run is writing to" in second.output, second.output
+        (tmp_path / "open").touch()
+        _, errors = first.communicate(timeout=60)
+    finally:
+        first.kill()
+    assert first.returncode == 0, errors.decode()[-2000:]
+    stats = json.loads((output / "stats.json").read_text())
+    assert manifest(output)["complete"] and stats["samples"] + stats["rejected"] == 60  # the first run lost nothing
+
+
+@pytest.mark.slow  # worker processes start: about 5-15 s on 2 cores
+def test_a_worker_that_dies_takes_only_its_task_which_is_tried_again_then_failed(fault_stages, synthetic_run, tmp_path):
+    output = tmp_path / "crashing"
+    crash = {
+        "stage": "crash_for_test",
+        "segfault": ["train-000001"],
+        "exit_once": {"val-000000": str(tmp_path / "once")},
+    }
+    executor = {"kind": "local", "workers": 2, "task_attempts": 2}
+    stats = run_recipe(
+        synthetic_recipe(output, stages=[crash, *SYNTHETIC_RECIPE["stages"]], executor=executor), progress=False
+    )
+    assert stats["tasks"] == {"planned": 4, "finished": 3, "ran": 4, "failed": 1}
+    assert (tmp_path / "once").exists()  # val-000000's first worker died, its second attempt ran
+    rejects = [json.loads(line) for line in (output / "rejects.jsonl").read_text().splitlines()]
+    failed = [r for r in rejects if r["stage"] == "worker"]
+    assert failed == [
+        {
+            "task": "train-000001",
+            "key": "train-000001",
+            "reason": "its worker process died in each of 2 attempts (killed by SIGSEGV)",
+            "detail": {"items": 15},
+            "stage": "worker",
+        }
+    ]
+    # every other task made exactly what a run without crashes makes; the failed one is tried again next time
+    lost = {f"synthetic{i:08d}" for i in range(15, 30)}
+    assert sample_digest(output) == {k: v for k, v in sample_digest(synthetic_run).items() if k not in lost}
+    assert not manifest(output)["complete"] and not task_marker(output, "train-000001").exists()

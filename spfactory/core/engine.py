@@ -14,7 +14,6 @@ import fcntl
 import hashlib
 import json
 import os
-import shutil
 import time
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Iterator
@@ -25,7 +24,7 @@ from typing import Any, ClassVar
 import spfactory
 from spfactory.core import registry
 from spfactory.core.recipe import Params, recipe_hash, validate_recipe
-from spfactory.core.sample import Reject, Sample
+from spfactory.core.sample import SCHEMA_VERSION, Reject, Sample
 from spfactory.core.shards import ShardWriter
 
 STATE_DIR = ".spfactory"  # inside the output folder: the recipe it was made by, task markers
@@ -136,6 +135,10 @@ class TaskResult:
     shards: list[dict]
     rejects: list[dict]
     stats: dict[str, dict]
+    # what made the task's shards: a resume by another version is refused (see finished_results)
+    spfactory_version: str = spfactory.__version__
+    schema_version: int = SCHEMA_VERSION
+    failed: str | None = None  # why the task made nothing (its worker died every attempt); never marked done
     seconds: float = 0.0
     samples: int = field(init=False)
 
@@ -336,36 +339,62 @@ def _write_json_atomic(path: Path, data: Any) -> None:
 
 
 class OutputConflict(RuntimeError):
-    """The output folder holds the results of a different recipe."""
+    """The output folder is not this run's to write: someone else's files, the output of another
+    recipe or spfactory version, or a run writing it now."""
 
 
-def prepare_output(recipe, output: Path, overwrite: bool) -> None:
-    """Claim `output` for this recipe: refuse one made by another recipe unless `overwrite`."""
+@contextlib.contextmanager
+def claim_output(recipe, output: Path, overwrite: bool) -> Iterator[None]:
+    """Hold `output` for this recipe while the run writes it.
+
+    A folder spfactory did not make is refused whatever `overwrite` says. Then the lock is
+    taken, before anything is deleted, so a folder another run is writing is refused too; only
+    then is an output of another recipe refused or, with `overwrite`, emptied."""
     state = output / STATE_DIR / "recipe.json"
-    current = recipe_hash(recipe)
-    if overwrite and output.exists():
-        shutil.rmtree(output)
-    elif state.exists():
-        try:
-            previous = json.loads(state.read_text())
-        except ValueError:
-            raise OutputConflict(
-                f"{state} is damaged, so spfactory cannot tell which recipe made {output}. "
-                "Pass --overwrite to delete the folder and start again."
-            ) from None
-        if previous["recipe_hash"] != current:
-            changed = _changed_keys(previous["recipe"], recipe.model_dump(mode="json"))
-            raise OutputConflict(
-                f"{output} holds the output of a different recipe ({previous['name']!r}; changed: "
-                f"{', '.join(changed) or 'the recipe'}). Choose another output folder, "
-                "or pass --overwrite to delete it and start again."
-            )
-    elif output.exists() and any(output.iterdir()):
+    if output.exists() and not state.exists() and any(p.name != STATE_DIR for p in output.iterdir()):
         raise OutputConflict(
-            f"{output} exists and was not made by spfactory. Choose another output folder, "
-            "or pass --overwrite to delete it."
+            f"{output} exists and was not made by spfactory (it has no {STATE_DIR}/recipe.json), so spfactory "
+            "neither writes into it nor deletes it. Choose another output folder, or an empty one."
         )
-    _write_json_atomic(state, {"name": recipe.name, "recipe_hash": current, "recipe": recipe.model_dump(mode="json")})
+    lock_path = output / STATE_DIR / "lock"
+    lock_path.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock_path, "a") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise OutputConflict(
+                f"another spfactory run is writing to {output}; wait for it, or stop it (--overwrite does not "
+                "replace an output while a run writes it)"
+            ) from None
+        current = recipe_hash(recipe)
+        if overwrite:
+            _empty(output, keep=lock_path)
+        elif state.exists():
+            try:
+                previous = json.loads(state.read_text())
+            except ValueError:
+                raise OutputConflict(
+                    f"{state} is damaged, so spfactory cannot tell which recipe made {output}. "
+                    "Pass --overwrite to delete the folder and start again."
+                ) from None
+            if previous["recipe_hash"] != current:
+                changed = _changed_keys(previous["recipe"], recipe.model_dump(mode="json"))
+                raise OutputConflict(
+                    f"{output} holds the output of a different recipe ({previous['name']!r}; changed: "
+                    f"{', '.join(changed) or 'the recipe'}). Choose another output folder, "
+                    "or pass --overwrite to delete it and start again."
+                )
+        recorded = {"name": recipe.name, "recipe_hash": current, "recipe": recipe.model_dump(mode="json")}
+        _write_json_atomic(state, recorded)
+        yield
+
+
+def _empty(output: Path, keep: Path) -> None:
+    """Delete all `output` holds but `keep`, the lock this run holds (a new lock file would let a
+    second run in beside this one)."""
+    for path in sorted(output.rglob("*"), reverse=True):  # a folder's contents before the folder
+        if path not in (keep, keep.parent):
+            path.rmdir() if path.is_dir() and not path.is_symlink() else path.unlink()
 
 
 def _changed_keys(old: Any, new: Any, path: str = "") -> list[str]:
@@ -388,10 +417,20 @@ def finished_results(output: Path, tasks: list[Task], current_hash: str) -> dict
         try:
             data = json.loads(marker.read_text())
             data.pop("samples")
+            # (absent from markers written before they recorded the versions)
+            made_by = data.get("spfactory_version"), data.get("schema_version")
             result = TaskResult(**data)
-        except (ValueError, KeyError, TypeError):  # a damaged marker: redo the task
+        except (ValueError, KeyError, TypeError, AttributeError):  # a damaged marker: redo the task
             marker.unlink()
             continue
+        if made_by != (spfactory.__version__, SCHEMA_VERSION):
+            version, schema = made_by
+            maker = f"spfactory {version}" if version else "an spfactory that recorded no version"
+            raise OutputConflict(
+                f"{output} holds shards made by {maker} (sample format {schema or 1}), and this is spfactory "
+                f"{spfactory.__version__} (sample format {SCHEMA_VERSION}): resuming would mix samples of both in "
+                "one dataset. Pass --overwrite to delete it and start again, or choose a new output folder."
+            )
         intact = all(
             (output / s["path"]).exists() and (output / s["path"]).stat().st_size == s["bytes"] for s in result.shards
         )
@@ -403,6 +442,7 @@ def finished_results(output: Path, tasks: list[Task], current_hash: str) -> dict
 def finalize(output: Path, pipeline: Pipeline, tasks: list[Task], results: dict[str, TaskResult], ran: int) -> dict:
     """Write rejects.jsonl, stats.json and manifest.json from the task markers, in plan order."""
     ordered = [results[t.id] for t in tasks if t.id in results]
+    failed = [result for result in ordered if result.failed]
     with open(output / "rejects.jsonl.tmp", "w") as f:
         for result in ordered:
             for reject in result.rejects:
@@ -421,7 +461,7 @@ def finalize(output: Path, pipeline: Pipeline, tasks: list[Task], results: dict[
                 else:
                     into[key] = into.get(key, 0) + value
     stats = {
-        "tasks": {"planned": len(tasks), "finished": len(ordered), "ran": ran},
+        "tasks": {"planned": len(tasks), "finished": len(ordered) - len(failed), "ran": ran, "failed": len(failed)},
         "samples": sum(r.samples for r in ordered),
         "rejected": sum(len(r.rejects) for r in ordered),
         "stages": totals,
@@ -436,7 +476,7 @@ def finalize(output: Path, pipeline: Pipeline, tasks: list[Task], results: dict[
     manifest = {
         "recipe": pipeline.recipe.model_dump(mode="json"),
         "recipe_hash": pipeline.hash,
-        "complete": len(ordered) == len(tasks),
+        "complete": len(ordered) == len(tasks) and not failed,
         "versions": versions,
         "splits": splits,
         "shards": shards,
@@ -457,17 +497,6 @@ def _library_versions() -> dict[str, str]:
     return found
 
 
-@contextlib.contextmanager
-def _exclusive(output: Path):
-    """Hold a lock on the output folder: two runs writing one folder would delete each other's parts."""
-    with open(output / STATE_DIR / "lock", "w") as lock:
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise OutputConflict(f"another spfactory run is writing to {output}; wait for it, or stop it") from None
-        yield
-
-
 def run_recipe(recipe, overwrite: bool = False, progress: bool = True) -> dict:
     """Run (or resume) a validated recipe; returns the run's stats."""
 
@@ -476,8 +505,7 @@ def run_recipe(recipe, overwrite: bool = False, progress: bool = True) -> dict:
     for stage in pipeline.stages:
         stage.check()  # before anything is written
     tasks = pipeline.plan()
-    prepare_output(recipe, output, overwrite)
-    with _exclusive(output):
+    with claim_output(recipe, output, overwrite):  # two runs writing one folder would delete each other's parts
         return _run_tasks(recipe, pipeline, tasks, output, progress)
 
 

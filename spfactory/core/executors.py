@@ -5,19 +5,24 @@ stages never know which executor runs them."""
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
-import queue
+import signal
 import threading
 import time
+import traceback
+from collections import Counter, deque
 from collections.abc import Iterator
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict
+from multiprocessing import connection
 from pathlib import Path
 
 from tqdm import tqdm
 
 from spfactory.core.engine import Pipeline, Stage, Task, TaskResult, recipe_from_json, run_task
+from spfactory.core.recipe import recipe_hash
+from spfactory.core.sample import Reject
 
 
 class Executor:
@@ -45,8 +50,14 @@ class Executor:
 
 
 class LocalExecutor(Executor):
-    def __init__(self, workers: int):
-        self.workers = workers
+    """Tasks in this process (`workers` 1) or in a pool of worker processes.
+
+    In a pool, a worker that dies (a segfault in a native library, `os._exit`, the OOM killer)
+    takes only its own task with it: a fresh worker replaces it and the task is tried again, up
+    to `attempts` times in all, and then recorded as failed while the run goes on."""
+
+    def __init__(self, workers: int, attempts: int = 3):
+        self.workers, self.attempts = workers, attempts
 
     def _results(self, recipe, tasks, output, bar) -> Iterator[TaskResult]:
         if self.workers == 1:
@@ -56,37 +67,119 @@ class LocalExecutor(Executor):
             return
         # spawn, not fork: simulator and model libraries do not survive a fork reliably
         context = multiprocessing.get_context("spawn")
-        ticks = context.Queue()
         recipe_json = recipe.model_dump(mode="json")
-        with ProcessPoolExecutor(
-            min(self.workers, len(tasks)), mp_context=context, initializer=_init_worker, initargs=(recipe_json, ticks)
-        ) as pool:
-            pending = {pool.submit(_run_in_worker, asdict(task), str(output)) for task in tasks}
-            while pending:
-                finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-                _drain(ticks, bar)
-                for future in finished:
-                    yield TaskResult(**{k: v for k, v in future.result().items() if k != "samples"})
-            _drain(ticks, bar)
+        todo, tries = deque(tasks), Counter()
+        workers = [_Worker(context, recipe_json) for _ in range(min(self.workers, len(tasks)))]
+        try:
+            while todo or any(w.task for w in workers):
+                for i, worker in enumerate(workers):
+                    if worker.task is None and todo:
+                        if not worker.process.is_alive():  # a fresh one for a dead one, once there is work for it
+                            worker.stop()
+                            workers[i] = worker = _Worker(context, recipe_json)
+                        worker.start(todo.popleft(), output)
+                busy = [w for w in workers if w.task]
+                ready = set(connection.wait([w.conn for w in busy] + [w.process.sentinel for w in busy]))
+                for worker in busy:
+                    if not {worker.conn, worker.process.sentinel} & ready:
+                        continue
+                    task = worker.task
+                    try:
+                        result = worker.receive(bar)
+                    except (EOFError, OSError):  # it died mid-task (OSError: in the middle of a message)
+                        worker.task = None
+                        tries[task.id] += 1
+                        if tries[task.id] < self.attempts:
+                            todo.appendleft(task)
+                        else:
+                            reason = f"its worker process died in each of {self.attempts} attempts ({worker.death()})"
+                            yield failed_result(recipe, task, reason)
+                    else:
+                        if result is not None:
+                            yield result
+        finally:
+            for worker in workers:
+                worker.stop()
 
 
-def _drain(ticks, bar) -> None:
+def failed_result(recipe, task: Task, reason: str) -> TaskResult:
+    """A task that made nothing: a reject says why, and no marker is written, so a re-run tries it again."""
+    reject = Reject(task.id, reason, {"items": len(task.items)}, stage="worker")
+    return TaskResult(task.id, recipe_hash(recipe), [], [asdict(reject)], {}, failed=reason)
+
+
+class _Worker:
+    """One worker process with a pipe of its own for tasks, progress and results: a death is pinned
+    on the task it was running, and leaves no lock held that other workers need."""
+
+    def __init__(self, context, recipe_json: dict):
+        self.conn, theirs = context.Pipe()
+        self.process = context.Process(target=_serve, args=(recipe_json, theirs))
+        self.process.start()
+        theirs.close()  # only the worker holds its end: its death reads as end-of-file here
+        self.task: Task | None = None
+
+    def start(self, task: Task, output: Path) -> None:
+        self.task = task
+        with contextlib.suppress(OSError):  # it just died: receive() finds out, and the task is tried again
+            self.conn.send((asdict(task), str(output)))
+
+    def receive(self, bar: tqdm) -> TaskResult | None:
+        """What the worker sent: progress (onto `bar`), then its task's result (None while it runs)
+        or the task's error, raised here; EOFError or OSError when the process died."""
+        while self.conn.poll():
+            kind, value, remote = self.conn.recv()
+            if kind == "items":
+                bar.update(value)
+                continue
+            self.task = None
+            if kind == "error":
+                value.add_note(f"in the worker process:\n{remote}")
+                raise value
+            return TaskResult(**{k: v for k, v in value.items() if k != "samples"})
+        if not self.process.is_alive():  # dead, and something it started holds its end of the pipe open
+            raise EOFError
+        return None
+
+    def death(self) -> str:
+        self.process.join(5)
+        code = self.process.exitcode
+        return f"killed by {signal.Signals(-code).name}" if code is not None and code < 0 else f"exit code {code}"
+
+    def stop(self) -> None:
+        if self.task is None:
+            with contextlib.suppress(OSError):
+                self.conn.send(None)
+        else:  # stopped mid-task (the run failed or was interrupted): its partial tars are redone next time
+            self.process.terminate()
+        self.process.join(10)
+        if self.process.is_alive():
+            self.process.kill()
+            self.process.join()
+        self.conn.close()
+
+
+def _serve(recipe_json: dict, conn) -> None:
+    """A worker process: builds the pipeline once, then runs the tasks it is sent until None comes."""
+    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
+    pipeline = None
     while True:
         try:
-            bar.update(ticks.get_nowait())
-        except queue.Empty:
+            message = conn.recv()
+        except EOFError:  # the parent is gone
             return
-
-
-_worker_pipeline: Pipeline | None = None
-_worker_ticks = None
-
-
-def _init_worker(recipe_json: dict, ticks) -> None:
-    global _worker_pipeline, _worker_ticks
-    _worker_pipeline = Pipeline(recipe_from_json(recipe_json))
-    _worker_ticks = ticks
-    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
+        if message is None:
+            return
+        task, output = message
+        try:
+            pipeline = pipeline or Pipeline(recipe_from_json(recipe_json))
+            result = run_task(pipeline, Task(**task), Path(output), on_items=lambda n: conn.send(("items", n, None)))
+            conn.send(("done", asdict(result), None))
+        except Exception as error:
+            try:
+                conn.send(("error", error, traceback.format_exc()))
+            except Exception:  # an error that does not pickle
+                conn.send(("error", RuntimeError(f"{type(error).__name__}: {error}"), traceback.format_exc()))
 
 
 def _exit_with_parent(parent: int) -> None:
@@ -94,11 +187,6 @@ def _exit_with_parent(parent: int) -> None:
     while os.getppid() == parent:
         time.sleep(1)
     os._exit(1)
-
-
-def _run_in_worker(task: dict, output: str) -> dict:
-    result = run_task(_worker_pipeline, Task(**task), Path(output), on_items=_worker_ticks.put)
-    return asdict(result)
 
 
 class RayExecutor(Executor):
@@ -201,4 +289,4 @@ class _TaskRunner:
 def executor_for(config) -> Executor:
     if config.kind == "ray":
         return RayExecutor(config.workers, config.address, config.model_actors)
-    return LocalExecutor(config.workers)
+    return LocalExecutor(config.workers, config.task_attempts)

@@ -44,6 +44,12 @@ class ExecutorConfig(Params):
         None, description="ray: the cluster address ('auto' = the running cluster); default: start a local Ray"
     )
     model_actors: int = Field(1, ge=1, description="ray: actors per model stage (each loads the model once)")
+    task_attempts: int = Field(
+        3,
+        ge=1,
+        description="tries of a task whose worker process dies (a crash in a native library, the OOM killer), "
+        "each in a fresh worker; then the task is recorded as failed and the run goes on (workers > 1 or ray)",
+    )
 
 
 def _component_union(kind: str, key: str):
