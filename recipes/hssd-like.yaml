@@ -6,6 +6,9 @@
 # `habitat_scenes`, see the README). Which 8 of the 9 categories the paper used is not said:
 # trash cans are left out here because appendix Table 5 gives them no receptacle, so RSP/RSR
 # cannot score them. 640x480 is the Stretch head camera of the embodied evaluation.
+# One difference on purpose: the polar cameras are aimed so the object lands anywhere in the
+# frame (render_views' default aim_spread 0.8); the paper's cameras look at the object's
+# centroid, which puts every target in the middle: `--set stages.render_views.polar.aim_spread=0`.
 # `make bench` measures samples per scene and samples/s and projects this recipe's wall time.
 name: hssd-like
 description: HSSD-scale render-sim data (168 scenes, 135 train / 33 val), polar + frontier views, 640x480.

@@ -21,4 +21,4 @@ stages:
     # the paper keeps views where the object covers >= 5% of the frame; at real sizes a 15 cm vase
     # seen from 0.7 m at 60 deg covers about 2%, so the demo keeps more of the small things
     polar: {radii: [0.5, 1.0, 1.5, 2.0], theta_step_deg: 10, min_coverage: 0.02}
-    frontier: {runs: 1, frames: 30, categories_per_frame: 1}
+    frontier: {runs: 1, frames: 30, categories_per_frame: 1, prefer_in_view: true}

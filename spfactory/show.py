@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import html
+import json
 import random
 import shutil
 from pathlib import Path
@@ -12,12 +13,14 @@ import cv2
 import numpy as np
 import webdataset as wds
 
+from spfactory.core import centroids
 from spfactory.core.paths import safe_name
 from spfactory.data import decode_sample, shard_paths
 
 TARGET_COLOUR = np.array([255, 40, 40])  # red: where the object was (the SP target)
 TILE_HEIGHT = 160
 SHEET_MAX = 48
+CENTROIDS_PNG = "centroids.png"
 
 
 def _palette(n: int) -> np.ndarray:
@@ -126,12 +129,46 @@ def make_gallery(output: str | Path, split: str | None = None, count: int = 24, 
     sheet = np.concatenate([np.concatenate(padded[i : i + columns], 1) for i in range(0, len(padded), columns)], 0)
     sheet_path = folder / "sheet.png"
     cv2.imwrite(str(sheet_path), sheet[..., ::-1])
+    histogram = _target_histogram(output)
+    if histogram is not None:
+        cv2.imwrite(str(folder / CENTROIDS_PNG), centroid_picture(histogram)[..., ::-1])
     page = folder / "index.html"
-    page.write_text(_html(output, rows))
+    page.write_text(_html(output, rows, histogram is not None))
     return sheet_path, page
 
 
-def _html(output: Path, rows: list[tuple[dict, str]]) -> str:
+def _target_histogram(output: Path) -> dict | None:
+    try:
+        histogram = json.loads((output / "stats.json").read_text()).get("targets")
+    except (OSError, ValueError):
+        return None
+    return histogram if histogram and histogram.get("objects") else None
+
+
+def centroid_picture(histogram: dict, cell: int = 40) -> np.ndarray:
+    """Where the targets' centres lie in the frame: the stats.json histogram as a heat map
+    (brighter = more, the count in each cell), the middle 4% outlined."""
+    counts = np.asarray(histogram["centroids"], np.float64)
+    grid = counts.shape[0]
+    heat = (255 * counts / max(counts.max(), 1)).astype(np.uint8)
+    image = cv2.applyColorMap(cv2.resize(heat, (grid * cell, grid * cell), interpolation=cv2.INTER_NEAREST), 2)
+    image = np.ascontiguousarray(image[..., ::-1])  # BGR colour map -> RGB
+    for row in range(grid):
+        for column in range(grid):
+            text = str(int(counts[row, column]))
+            at = (column * cell + 4, row * cell + 24)
+            cv2.putText(image, text, at, cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 3, cv2.LINE_AA)
+            cv2.putText(image, text, at, cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+    middle = (grid // 2 - 1) * cell
+    cv2.rectangle(image, (middle, middle), (middle + 2 * cell - 1, middle + 2 * cell - 1), (255, 255, 255), 1)
+    share = centroids.centre_share(histogram)
+    caption = f"{histogram['objects']} target centroids; {100 * share:.1f}% in the middle 4% of the frame"
+    strip = np.full((24, image.shape[1], 3), 30, np.uint8)
+    cv2.putText(strip, caption, (4, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (235, 235, 235), 1, cv2.LINE_AA)
+    return np.vstack([strip, image])
+
+
+def _html(output: Path, rows: list[tuple[dict, str]], with_centroids: bool = False) -> str:
     items = []
     for sample, name in rows:
         meta = sample["meta"]
@@ -148,5 +185,12 @@ def _html(output: Path, rows: list[tuple[dict, str]]) -> str:
         f"<h1>{html.escape(str(output))}</h1><p>Each row: the scene with the object | the model input (object removed) "
         "with the SP target in red | receptacle instances, upward-facing surfaces brighter | (render-sim) the "
         "category's valid surfaces: blue, green where its footprint fits, outlined yellow where a Stretch "
-        "robot reaches.</p>" + "\n".join(items)
+        "robot reaches.</p>"
+        + (
+            f'<p>Where the targets lie in the frame (all samples of the run, stats.json): <br><img src="{CENTROIDS_PNG}">'
+            "</p>"
+            if with_centroids
+            else ""
+        )
+        + "\n".join(items)
     )

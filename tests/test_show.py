@@ -61,3 +61,21 @@ def test_a_load_only_output_is_read_and_shown(tmp_path):
     assert result.exit_code == 0, result.output
     tiles = sorted((output / "gallery" / "tiles").glob("*.png"))
     assert len(tiles) == 2 and {cv2.imread(str(t)).shape[0] for t in tiles} == {22 + TILE_HEIGHT}
+
+
+def test_the_gallery_draws_where_the_runs_targets_lie(synthetic_run):
+    import json
+
+    targets = json.loads((synthetic_run / "stats.json").read_text())["targets"]
+    assert targets["objects"] == sum(map(sum, targets["centroids"])) > 0
+    _, page = make_gallery(synthetic_run, count=2)
+    picture = cv2.imread(str(page.parent / "centroids.png"))
+    assert picture is not None and picture.shape[0] > 10 * 30 and 'src="centroids.png"' in page.read_text()
+    # the brightest cell of the heat map is the most counted one
+    counts = np.asarray(targets["centroids"])
+    row, column = np.unravel_index(counts.argmax(), counts.shape)
+    grey = cv2.cvtColor(picture[24:], cv2.COLOR_BGR2GRAY).astype(float)
+    cell = lambda r, c: grey[r * 40 + 28 : r * 40 + 38, c * 40 + 28 : c * 40 + 38].mean()  # noqa: E731 (away from the text)
+    if counts.min() < counts.max():
+        low = np.unravel_index(counts.argmin(), counts.shape)
+        assert cell(row, column) != cell(*low)

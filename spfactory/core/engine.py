@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import spfactory
-from spfactory.core import registry
+from spfactory.core import centroids, registry
 from spfactory.core.recipe import Params, recipe_hash, validate_recipe
 from spfactory.core.sample import SCHEMA_VERSION, Reject, Sample
 from spfactory.core.shards import ShardWriter
@@ -140,6 +140,7 @@ class TaskResult:
     schema_version: int = SCHEMA_VERSION
     failed: str | None = None  # why the task made nothing (its worker died every attempt); never marked done
     seconds: float = 0.0
+    targets: dict = field(default_factory=centroids.empty)  # where the written samples' targets lie
     samples: int = field(init=False)
 
     def __post_init__(self):
@@ -292,6 +293,7 @@ def run_task(
     writer = ShardWriter(output, "shards", task.id, task.split, limits.max_samples, int(limits.max_megabytes * 1e6))
     stats["write"] = StageStats()
     written: set[str] = set()
+    targets = centroids.empty()
     writing_started = time.perf_counter()
     for sample in timed[-1]:
         sample: Sample
@@ -313,6 +315,7 @@ def run_task(
             stats["write"].rejected += 1
         else:
             written.add(sample.key)
+            centroids.add(targets, sample.meta)
             stats["write"].items_out += 1
     shards = [asdict(s) for s in writer.close()]
     stats["write"].seconds = time.perf_counter() - writing_started - timed[-1].seconds
@@ -322,7 +325,9 @@ def run_task(
         stats[label].seconds = after.seconds - before.seconds  # exclusive of upstream
     for stage, label, start_parts in zip(pipeline.stages, labels, parts_before):
         stats[label].parts = {k: v - start_parts.get(k, 0.0) for k, v in stage.timings.items()}
-    result = TaskResult(task.id, pipeline.hash, shards, rejects, {k: asdict(v) for k, v in stats.items()})
+    result = TaskResult(
+        task.id, pipeline.hash, shards, rejects, {k: asdict(v) for k, v in stats.items()}, targets=targets
+    )
     result.seconds = time.perf_counter() - start
     _write_json_atomic(task_marker(output, task.id), asdict(result))
     return result
@@ -460,11 +465,15 @@ def finalize(output: Path, pipeline: Pipeline, tasks: list[Task], results: dict[
                         into[key][part] += seconds
                 else:
                     into[key] = into.get(key, 0) + value
+    targets = centroids.empty()
+    for result in ordered:
+        centroids.merge(targets, result.targets)
     stats = {
         "tasks": {"planned": len(tasks), "finished": len(ordered) - len(failed), "ran": ran, "failed": len(failed)},
         "samples": sum(r.samples for r in ordered),
         "rejected": sum(len(r.rejects) for r in ordered),
         "stages": totals,
+        "targets": {**targets, "centre_share": centroids.centre_share(targets)},
     }
     _write_json_atomic(output / "stats.json", stats)
 
