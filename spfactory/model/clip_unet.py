@@ -7,6 +7,10 @@ for skip in features[16], features[8], features[4]:  # three up-blocks
     x = conv-norm-ReLU x2 (concat(upsample(x), skip))
 x = head: conv-norm-ReLU, upsample x2 (per stage)
 logits = resize(1x1 conv(x), input size)             # one logit per pixel
+
+With `receptacle_head`, a small head on the encoder's stride-8 and -16 features also tells
+receptacles apart per pixel (whatever the category): a dense training signal for what the
+picture shows, which the category-conditioned decoder then reads through the skips.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from spfactory.data.targets import RECEPTACLE_CLASSES
 from spfactory.model.config import ModelConfig, Norm
 from spfactory.model.encoders import conv_norm_relu, image_encoder
 from spfactory.model.text import FrozenTextEncoder, text_encoder
@@ -53,9 +58,18 @@ class CLIPUNet(nn.Module):
             cin = cout
         self.head = nn.Sequential(*head)
         self.logit = nn.Conv2d(cin, 1, 1)
+        self.receptacle_head = None
+        if config.receptacle_head:
+            self.receptacle_head = nn.Sequential(
+                conv_norm_relu(channels[1] + channels[2], channels[1], 1, config.norm),
+                nn.Conv2d(channels[1], len(RECEPTACLE_CLASSES), 1),
+            )
 
-    def forward(self, images: torch.Tensor, categories: list[str]) -> torch.Tensor:
-        """images (B, 3, H, W) in [0, 1] and B category names -> logits (B, 1, H, W)."""
+    def forward(
+        self, images: torch.Tensor, categories: list[str], receptacles: bool = False
+    ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+        """images (B, 3, H, W) in [0, 1] and B category names -> logits (B, 1, H, W); with
+        `receptacles`, also the receptacle head's (B, len(RECEPTACLE_CLASSES), H, W) class logits."""
         if len(categories) != images.shape[0]:
             raise ValueError(f"{images.shape[0]} images but {len(categories)} categories")
         features = self.image_encoder(images)
@@ -63,8 +77,14 @@ class CLIPUNet(nn.Module):
         x = self.bottleneck(features[3])
         for up, skip in zip(self.ups, features[2::-1]):
             x = up(x, skip, text)
-        logits = self.logit(self.head(x))
-        return F.interpolate(logits, size=images.shape[-2:], mode="bilinear")
+        logits = F.interpolate(self.logit(self.head(x)), size=images.shape[-2:], mode="bilinear")
+        if not receptacles:
+            return logits
+        if self.receptacle_head is None:
+            raise ValueError("this model has no receptacle head (model.receptacle_head: false)")
+        coarse = F.interpolate(features[2], size=features[1].shape[-2:], mode="bilinear")
+        classes = self.receptacle_head(torch.cat([features[1], coarse], 1))
+        return logits, F.interpolate(classes, size=images.shape[-2:], mode="bilinear")
 
     def frozen_prefixes(self) -> tuple[str, ...]:
         """State-dict prefixes of frozen pretrained weights: rebuilt from their source, never saved."""

@@ -93,6 +93,11 @@ class ModelConfig(Params):
     head: list[int] = Field(
         [16], min_length=1, description="conv stages after the up-blocks, each followed by x2 upsampling"
     )
+    receptacle_head: bool = Field(
+        False,
+        description="an auxiliary head on the encoder's stride-8 and -16 features that tells receptacles apart "
+        "per pixel (trained with loss.receptacles on render-sim's receptacle labels; not used to predict)",
+    )
     norm: Norm = Field(
         "batch",
         description="normalisation of the trained convolutions: batch (the paper's) or group (GroupNorm: the same "

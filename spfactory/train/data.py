@@ -19,10 +19,10 @@ import torch
 import webdataset as wds
 
 from spfactory.data import SPDataset, decode_sample
-from spfactory.data.targets import TARGET_KINDS, target_of
+from spfactory.data.targets import TARGET_KINDS, UNLABELLED, receptacle_classes, target_of
 from spfactory.train.augment import AugmentConfig, augment, resize_mask
 
-# files a training step never reads: not decoded
+# files a training step never reads: not decoded (receptacles.png is read when the receptacle head is trained)
 TRAIN_UNUSED = ("orig.jpg", "depth.png", "receptacles.png", "surface.png", "reachable.png")
 
 
@@ -112,25 +112,39 @@ def resize(image: np.ndarray, masks: list[np.ndarray], size: list[int] | None) -
 
 class TrainTransform:
     """Pick the target, resize to the model's input size, augment; uint8 tensors (cheap to send
-    from workers). `target` is a target kind or {kind: weight}: each sample draws one kind."""
+    from workers). `target` is a target kind or {kind: weight}: each sample draws one kind. With
+    `receptacles`, the receptacle class map travels along (`receptacle_classes`)."""
 
-    def __init__(self, size: list[int] | None, config: AugmentConfig | None, target: str | dict[str, float] = "object"):
-        self.size, self.config = size, config
+    def __init__(
+        self,
+        size: list[int] | None,
+        config: AugmentConfig | None,
+        target: str | dict[str, float] = "object",
+        receptacles: bool = False,
+    ):
+        self.size, self.config, self.receptacles = size, config, receptacles
         weights = {target: 1.0} if isinstance(target, str) else {k: float(w) for k, w in target.items() if w > 0}
         self.kinds = [k for k in TARGET_KINDS if k in weights]
         self.chances = np.array([weights[k] for k in self.kinds]) / sum(weights.values())
 
     def __call__(self, sample: dict, rng: np.random.Generator) -> dict:
         kind = self.kinds[0] if len(self.kinds) == 1 else self.kinds[rng.choice(len(self.kinds), p=self.chances)]
-        image, (target,) = resize(sample["image"], [target_of(sample, kind)], self.size)
+        masks = [target_of(sample, kind)] + ([receptacle_classes(sample)] if self.receptacles else [])
+        image, masks = resize(sample["image"], masks, self.size)
         if self.config is not None:
-            image, (target,) = augment(image, [target], self.config, rng)
-        return {
+            # pixels the crop or warp leaves without a source: unlabelled, not "no receptacle"
+            labels = [*masks[:1], *(m.astype(np.int16) - UNLABELLED for m in masks[1:])]
+            image, labels = augment(image, labels, self.config, rng)
+            masks = [*labels[:1], *((m + UNLABELLED).astype(np.uint8) for m in labels[1:])]
+        out = {
             "key": sample["key"],
             "image": torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1),
-            "target": torch.from_numpy(np.ascontiguousarray(target).astype(np.uint8))[None],
+            "target": torch.from_numpy(np.ascontiguousarray(masks[0]).astype(np.uint8))[None],
             "category": sample["category"],
         }
+        if self.receptacles:
+            out["receptacle_classes"] = torch.from_numpy(np.ascontiguousarray(masks[1]))[None]
+        return out
 
 
 def collate(items: list[dict | Skipped]) -> dict:
@@ -147,5 +161,7 @@ def collate(items: list[dict | Skipped]) -> dict:
     batch["image"] = torch.stack([item["image"] for item in good])
     batch["target"] = torch.stack([item["target"] for item in good])
     batch["category"] = [item["category"] for item in good]
+    if "receptacle_classes" in good[0]:
+        batch["receptacle_classes"] = torch.stack([item["receptacle_classes"] for item in good])
     batch["key"] = [item["key"] for item in good]
     return batch

@@ -1,9 +1,12 @@
-"""Training losses: soft Dice (the paper's) and binary cross-entropy, on logits."""
+"""Training losses: soft Dice (the paper's) and binary cross-entropy, on logits; cross-entropy of
+the auxiliary receptacle head."""
 
 from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
+
+from spfactory.data.targets import UNLABELLED
 
 
 def soft_dice(logits: torch.Tensor, targets: torch.Tensor, smooth: float = 1.0) -> torch.Tensor:
@@ -27,3 +30,12 @@ def placement_loss(
         parts["bce"] = F.binary_cross_entropy_with_logits(logits.float(), targets.float())
         total = total + bce * parts["bce"]
     return total, {name: value.detach() for name, value in parts.items()}
+
+
+def receptacle_loss(logits: torch.Tensor, classes: torch.Tensor) -> torch.Tensor:
+    """Cross-entropy of the receptacle head's class logits (B, K, H, W) with the class map
+    (B, 1, H, W); unlabelled pixels (real images) do not count. 0 when no pixel is labelled."""
+    target = classes[:, 0].long()
+    if not (target != UNLABELLED).any():
+        return logits.sum() * 0.0  # keeps the graph (DDP expects every parameter used)
+    return F.cross_entropy(logits.float(), target, ignore_index=UNLABELLED)

@@ -42,6 +42,12 @@ class DataConfig(Params):
 class LossConfig(Params):
     dice: float = Field(1.0, ge=0, description="weight of the soft Dice loss (the paper's loss)")
     bce: float = Field(0.0, ge=0, description="weight of binary cross-entropy on the logits")
+    receptacles: float = Field(
+        0.0,
+        ge=0,
+        description="weight of the receptacle head's cross-entropy (which receptacle each pixel shows; needs "
+        "model.receptacle_head and samples with receptacles.png)",
+    )
 
     @model_validator(mode="after")
     def _some_loss(self):
@@ -90,6 +96,12 @@ class TrainRecipe(Params):
     augment: AugmentConfig = AugmentConfig()
     loss: LossConfig = LossConfig()
     optim: OptimConfig = OptimConfig()
+
+    @model_validator(mode="after")
+    def _head_for_its_loss(self):
+        if self.loss.receptacles and not self.model.receptacle_head:
+            raise ValueError("loss.receptacles trains the receptacle head: set model.receptacle_head: true")
+        return self
 
 
 def load_train_recipe(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> TrainRecipe:

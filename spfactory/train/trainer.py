@@ -32,7 +32,7 @@ from spfactory.data import SPDataset
 from spfactory.model import CLIPUNet, save_pretrained
 from spfactory.model.checkpoint import load_weights
 from spfactory.train.data import TRAIN_UNUSED, Samples, TrainTransform, collate
-from spfactory.train.losses import placement_loss
+from spfactory.train.losses import placement_loss, receptacle_loss
 from spfactory.train.recipe import TrainRecipe
 
 STATE = "trainer_state.pt"
@@ -141,10 +141,16 @@ class Trainer:
             sync = self.net.no_sync() if not last and self.net is not self.model else contextlib.nullcontext()
             images = batch["image"].to(device, non_blocking=True).float().div_(255)
             targets = batch["target"].to(device, non_blocking=True).float()
+            weights = self.recipe.loss
             with sync:
                 with torch.autocast(device.type, dtype=self.dtype or torch.float32, enabled=self.dtype is not None):
-                    logits = self.net(images, batch["category"])
-                loss, parts = placement_loss(logits, targets, self.recipe.loss.dice, self.recipe.loss.bce)
+                    out = self.net(images, batch["category"], receptacles=bool(weights.receptacles))
+                logits, classes = out if weights.receptacles else (out, None)
+                loss, parts = placement_loss(logits, targets, weights.dice, weights.bce)
+                if classes is not None:
+                    parts["receptacles"] = receptacle_loss(classes, batch["receptacle_classes"].to(device))
+                    loss = loss + weights.receptacles * parts["receptacles"]
+                    parts["receptacles"] = parts["receptacles"].detach()
                 weight = batch["size"] / total
                 self.scaler.scale(loss * weight).backward()
             for name, value in {"loss": loss.detach(), **parts}.items():
@@ -176,8 +182,10 @@ class Trainer:
         except FileNotFoundError as error:
             raise TrainError(f"data: {error}") from None
         augment = self.recipe.augment if training else None
-        transform = TrainTransform(self.recipe.model.input_size, augment, self.recipe.data.target)
-        return Samples(source, transform, drop=TRAIN_UNUSED)
+        receptacles = bool(self.recipe.loss.receptacles) and training
+        transform = TrainTransform(self.recipe.model.input_size, augment, self.recipe.data.target, receptacles)
+        drop = tuple(name for name in TRAIN_UNUSED if not (receptacles and name == "receptacles.png"))
+        return Samples(source, transform, drop=drop)
 
     def _loader(self, dataset: Samples) -> torch.utils.data.DataLoader:
         workers = self.recipe.data.workers

@@ -180,3 +180,16 @@ def test_group_norm_predicts_the_same_in_training_and_inference_whatever_the_bat
         assert not torch.allclose(batch(images, categories)[:1], batch(images[:1], categories[:1]), atol=1e-5)
     reloaded = from_pretrained(save_pretrained(grouped.eval(), tmp_path / "g"))
     assert reloaded.config.norm == "group" and torch.equal(reloaded(images, categories), grouped(images, categories))
+
+
+def test_the_receptacle_head_gives_class_logits_per_pixel_and_is_saved():
+    from spfactory.data.targets import RECEPTACLE_CLASSES
+
+    torch.manual_seed(3)
+    model = CLIPUNet(ModelConfig(**TINY, receptacle_head=True)).eval()
+    images = torch.rand(2, 3, 40, 56)
+    logits, classes = model(images, ["vase", "book"], receptacles=True)
+    assert logits.shape == (2, 1, 40, 56) and classes.shape == (2, len(RECEPTACLE_CLASSES), 40, 56)
+    assert torch.equal(model(images, ["vase", "book"]), logits)  # predicting does not need the head
+    with pytest.raises(ValueError, match="no receptacle head"):
+        CLIPUNet(ModelConfig(**TINY))(images, ["vase", "book"], receptacles=True)

@@ -101,3 +101,43 @@ def test_the_recipe_chooses_the_target_and_out_of_view_frames_learn_the_valid_su
     mixed = TrainTransform(None, None, {"object": 1.0, "placement": 3.0})
     kinds = [mixed(sample, rng)["target"].sum().item() == objects.sum() for _ in range(400)]
     assert 0.18 < np.mean(kinds) < 0.32  # object drawn with chance 1/4
+
+
+def test_the_receptacle_map_names_what_each_pixel_shows_and_survives_augmentation():
+    from spfactory.data.targets import RECEPTACLE_CLASSES, UNLABELLED, receptacle_classes
+    from spfactory.train.augment import AugmentConfig
+
+    ids = np.zeros(SHAPE, np.uint16)
+    ids[20:, :] = 9  # the floor (render-sim gives it the id after the receptacles')
+    ids[5:15, 10:30] = 4  # a sofa: the canonical class is couch
+    sample = {
+        "key": "k",
+        "image": np.zeros((*SHAPE, 3), np.uint8),
+        "category": "cushion",
+        "target": np.zeros(SHAPE, bool),
+        "receptacle_ids": ids,
+        "receptacles": [{"id": 4, "category": "Sofa"}, {"id": 9, "category": "floor"}],
+    }
+    classes = receptacle_classes(sample)
+    assert classes[10, 20] == RECEPTACLE_CLASSES.index("couch") and classes[25, 0] == RECEPTACLE_CLASSES.index("floor")
+    assert classes[0, 0] == 0  # a wall: no receptacle
+    assert (receptacle_classes({**sample, "receptacle_ids": None}) == UNLABELLED).all()  # real images
+    shift = AugmentConfig(
+        hflip=0.0,
+        affine={"p": 1.0, "degrees": 0, "translate": 0.25, "scale": [1.0, 1.0]},
+        blur={"p": 0},
+        noise={"p": 0},
+        jitter={"p": 0},
+    )
+    out = TrainTransform(None, shift, "object", receptacles=True)(sample, np.random.default_rng(3))
+    moved = out["receptacle_classes"][0].numpy()
+    assert set(np.unique(moved)) <= {
+        0,
+        RECEPTACLE_CLASSES.index("couch"),
+        RECEPTACLE_CLASSES.index("floor"),
+        UNLABELLED,
+    }
+    assert (moved == UNLABELLED).any(), "pixels shifted in from outside the picture are unlabelled, not 'no receptacle'"
+    couch = np.argwhere(moved == RECEPTACLE_CLASSES.index("couch"))
+    (y0, x0), (y1, x1) = couch.min(0), couch.max(0)
+    assert len(couch) == (y1 - y0 + 1) * (x1 - x0 + 1) and y1 - y0 < 10 and x1 - x0 < 20  # moved whole, a rectangle

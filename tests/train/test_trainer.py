@@ -166,3 +166,38 @@ def test_torchrun_two_ranks_on_cpu(synthetic_run, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     # summed across ranks: more than one rank's 4 updates x 8 could hold (epochs end in part-filled batches)
     assert 4 * 8 < summary["samples"] <= 4 * 8 * 2
+
+
+def test_the_receptacle_head_learns_what_the_pixels_show(tmp_path):
+    import numpy as np
+
+    from tests.eval.handmade import Hand
+
+    samples = []
+    for i in range(16):  # a table (id 1) on the left or the right, the floor (id 2) below
+        ids = np.zeros((32, 32), np.uint16)
+        ids[24:] = 2
+        ids[8:20, (0, 16)[i % 2] : (16, 32)[i % 2]] = 1
+        image = np.where((ids == 1)[..., None], 200, np.where((ids == 2)[..., None], 60, 120)).astype(np.uint8)
+        samples.append(
+            Hand(
+                f"t{i:02d}",
+                "vase",
+                ids == 1,
+                image=np.repeat(image, 3, 2),
+                receptacles=[(1, "table"), (2, "floor")],
+                receptacle_ids=ids,
+                split="train",
+            )
+        )
+    run = write_run(tmp_path / "data", samples)
+    head = {**TINY_MODEL, "receptacle_head": True}
+    out = tmp_path / "run"
+    train(
+        recipe(out, run, steps=60, model=head, loss={"dice": 1.0, "receptacles": 1.0}, data={"val_split": None}),
+        progress=False,
+    )
+    losses = [line["receptacles"] for line in lines(out)]
+    assert losses[-1] < 0.5 * losses[0]
+    with pytest.raises(RecipeError, match="receptacle_head"):
+        validate_model(TrainRecipe, {**recipe(out, run).model_dump(), "loss": {"receptacles": 1.0}}, "test")
