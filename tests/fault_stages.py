@@ -46,7 +46,7 @@ class CrashForTest(Stage):
 
 class GateParams(Params):
     reached: str = Field(description="a file made when the run gets here")
-    opens: str = Field(description="the run waits here until this file exists (at most a minute)")
+    opens: str = Field(description="the run waits here until this file exists (at most a minute in all)")
 
 
 @register_stage
@@ -56,9 +56,12 @@ class GateForTest(Stage):
     name = "gate_for_test"
     Params = GateParams
 
+    def __init__(self, params, recipe):
+        super().__init__(params, recipe)
+        self.deadline = time.monotonic() + 60  # the whole run waits at most this long
+
     def process(self, batch, task):
         Path(self.params.reached).touch()
-        deadline = time.monotonic() + 60
-        while not Path(self.params.opens).exists() and time.monotonic() < deadline:
+        while not Path(self.params.opens).exists() and time.monotonic() < self.deadline:
             time.sleep(0.02)
         yield from batch
