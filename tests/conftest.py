@@ -8,12 +8,16 @@ import os
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 import copy
+import sys
 from pathlib import Path
 
 import pytest
 
+from spfactory.core import registry
 from spfactory.core.engine import run_recipe
-from spfactory.core.recipe import validate_recipe
+from spfactory.core.recipe import recipe_model, validate_recipe
+
+ROOT = Path(__file__).resolve().parents[1]
 
 SYNTHETIC_RECIPE = {
     "name": "synthetic-test",
@@ -72,3 +76,28 @@ def sim_run(tmp_path_factory) -> Path:
     output = tmp_path_factory.mktemp("sim") / "run"
     run_recipe(validate_recipe(sim_recipe(output)), progress=False)
     return output
+
+
+def install_fault_stages(site: Path) -> Path:
+    """A distribution in `site` whose `spfactory.components` entry point names tests/fault_stages.py,
+    so its stages load as another package's do: in pool workers, Ray workers and subprocesses too."""
+    info = site / "spfactory_fault_stages-0.dist-info"
+    info.mkdir(parents=True, exist_ok=True)
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: spfactory-fault-stages\nVersion: 0\n")
+    (info / "entry_points.txt").write_text("[spfactory.components]\nfaults = tests.fault_stages\n")
+    return site
+
+
+@pytest.fixture
+def fault_stages(tmp_path, monkeypatch):
+    """The stages of tests/fault_stages.py, registered here and found by workers and subprocesses."""
+    site = install_fault_stages(tmp_path / "site")
+    monkeypatch.syspath_prepend(str(site))
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(site), str(ROOT)]))
+    monkeypatch.setattr(registry, "_loaded", False)
+    recipe_model.cache_clear()
+    yield
+    for name in ("crash_for_test", "gate_for_test"):
+        registry._registry["stage"].pop(name, None)
+    sys.modules.pop("tests.fault_stages", None)  # so that the next use registers them again
+    recipe_model.cache_clear()

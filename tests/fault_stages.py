@@ -1,8 +1,8 @@
 """Stages that fail the way real work does, for the engine's fault tests.
 
 The tests load them through the `spfactory.components` entry point of a small distribution they
-write (the `fault_stages` fixture in tests/test_engine.py), as any other package's stages are
-loaded, so pool workers and `spfactory build` subprocesses find them too."""
+write (the `fault_stages` fixture in tests/conftest.py), as any other package's stages are loaded,
+so pool workers, Ray workers and `spfactory build` subprocesses find them too."""
 
 from __future__ import annotations
 

@@ -280,26 +280,6 @@ def test_a_resume_by_another_spfactory_version_is_refused(tmp_path):
     assert run_recipe(recipe, overwrite=True, progress=False)["tasks"]["ran"] == 4
 
 
-@pytest.fixture
-def fault_stages(tmp_path, monkeypatch):
-    """tests/fault_stages.py as another package's components: a distribution with an entry point
-    on the path of this process, of its pool workers and of its subprocesses."""
-    site = tmp_path / "site"
-    info = site / "spfactory_fault_stages-0.dist-info"
-    info.mkdir(parents=True)
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: spfactory-fault-stages\nVersion: 0\n")
-    (info / "entry_points.txt").write_text("[spfactory.components]\nfaults = tests.fault_stages\n")
-    monkeypatch.syspath_prepend(str(site))
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(site), str(ROOT)]))
-    monkeypatch.setattr(registry, "_loaded", False)
-    recipe_model.cache_clear()
-    yield
-    for name in ("crash_for_test", "gate_for_test"):
-        registry._registry["stage"].pop(name, None)
-    sys.modules.pop("tests.fault_stages", None)  # so the next use registers them again
-    recipe_model.cache_clear()
-
-
 @pytest.mark.slow  # worker processes start: about 5-15 s on 2 cores
 def test_overwrite_is_refused_while_a_run_writes_the_output(fault_stages, tmp_path):
     output = tmp_path / "busy"

@@ -1,15 +1,20 @@
 import json
+import os
 
 import pytest
 import ray
 
 from spfactory.core.engine import run_recipe
-from tests.conftest import SYNTHETIC_RECIPE, synthetic_recipe
+from tests.conftest import ROOT, SYNTHETIC_RECIPE, install_fault_stages, synthetic_recipe
 
 
 @pytest.fixture(scope="module")
-def local_ray():
-    ray.init(num_cpus=3, include_dashboard=False, log_to_driver=False, configure_logging=False)
+def local_ray(tmp_path_factory):
+    # Ray's workers take the path the cluster started with: one where tests/fault_stages.py is found
+    site = install_fault_stages(tmp_path_factory.mktemp("site"))
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("PYTHONPATH", os.pathsep.join([str(site), str(ROOT)]))
+        ray.init(num_cpus=3, include_dashboard=False, log_to_driver=False, configure_logging=False)
     yield ray
     ray.shutdown()
 
@@ -22,7 +27,7 @@ def test_ray_executor_writes_the_same_shards_as_the_local_one(local_ray, synthet
     local = json.loads((synthetic_run / "manifest.json").read_text())
     assert ours["shards"] == local["shards"]  # same keys, same bytes: checksums included
     assert (output / "rejects.jsonl").read_text() == (synthetic_run / "rejects.jsonl").read_text()
-    assert stats["tasks"] == {"planned": 4, "finished": 4, "ran": 4}
+    assert stats["tasks"] == {"planned": 4, "finished": 4, "ran": 4, "failed": 0}
 
 
 @pytest.mark.slow
@@ -61,6 +66,30 @@ def test_model_stages_run_in_actor_pools_and_write_what_the_local_executor_write
     assert pooled["samples"] == local["samples"] > 0
     shards = [json.loads((tmp_path / run / "manifest.json").read_text())["shards"] for run in ("local", "ray")]
     assert shards[0] == shards[1]
+
+
+@pytest.mark.slow
+def test_a_runner_that_dies_is_restarted_and_its_task_tried_again_then_failed(
+    local_ray, fault_stages, synthetic_run, tmp_path
+):
+    from tests.test_engine import sample_digest
+
+    output = tmp_path / "crashing"
+    crash = {
+        "stage": "crash_for_test",
+        "segfault": ["train-000001"],
+        "exit_once": {"val-000000": str(tmp_path / "once")},
+    }
+    executor = {"kind": "ray", "workers": 2, "task_attempts": 2}
+    recipe = synthetic_recipe(output, stages=[crash, *SYNTHETIC_RECIPE["stages"]], executor=executor)
+    stats = run_recipe(recipe, progress=False)
+    assert stats["tasks"] == {"planned": 4, "finished": 3, "ran": 4, "failed": 1} and (tmp_path / "once").exists()
+    rejects = [json.loads(line) for line in (output / "rejects.jsonl").read_text().splitlines()]
+    assert [(r["task"], r["stage"], r["reason"]) for r in rejects if r["stage"] == "worker"] == [
+        ("train-000001", "worker", "its Ray worker process died in every try Ray made (at most 2)")
+    ]
+    lost = {f"synthetic{i:08d}" for i in range(15, 30)}
+    assert sample_digest(output) == {k: v for k, v in sample_digest(synthetic_run).items() if k not in lost}
 
 
 def test_a_layout_the_cluster_cannot_hold_is_refused(local_ray, synthetic_run, tmp_path):

@@ -193,22 +193,25 @@ class RayExecutor(Executor):
     """Tasks on a Ray cluster. Every stage that loads a model (`resources.model`) runs in its
     own pool of `model_actors` actors, each asking for the CPUs and GPUs the stage declares and
     loading the model once; `workers` task runners run the other stages and send batches to the
-    pools. The output folder must be on storage every node sees."""
+    pools. The output folder must be on storage every node sees.
 
-    def __init__(self, workers: int, address: str | None, model_actors: int):
-        self.workers, self.address, self.model_actors = workers, address, model_actors
+    An actor whose process dies is restarted by Ray and its call tried again, up to `attempts`
+    tries; a task whose runner died in every try is recorded as failed, and a fresh runner goes on."""
+
+    def __init__(self, workers: int, address: str | None, model_actors: int, attempts: int = 3):
+        self.workers, self.address, self.model_actors, self.attempts = workers, address, model_actors, attempts
 
     def _results(self, recipe, tasks, output, bar) -> Iterator[TaskResult]:
         import ray
-        from ray.util import ActorPool
 
         if not ray.is_initialized():
             ray.init(address=self.address, log_to_driver=False, configure_logging=False)
         pipeline = Pipeline(recipe)
         recipe_json = recipe.model_dump(mode="json")
+        retries = {"max_restarts": self.attempts - 1, "max_task_retries": self.attempts - 1}
         pools = {
             index: [
-                ray.remote(num_cpus=stage.resources.cpus, num_gpus=stage.resources.gpus)(_StageActor).remote(
+                ray.remote(num_cpus=stage.resources.cpus, num_gpus=stage.resources.gpus, **retries)(_StageActor).remote(
                     recipe_json, index
                 )
                 for _ in range(self.model_actors)
@@ -217,14 +220,27 @@ class RayExecutor(Executor):
             if stage.resources.model
         }
         cpus = max([1.0, *(s.resources.cpus for s in pipeline.stages if not s.resources.model)])
-        runners = min(self.workers, len(tasks))
-        _check_fits(ray, {"CPU": runners * cpus, "GPU": 0.0}, pipeline, self.model_actors)
-        runner = ray.remote(num_cpus=cpus)(_TaskRunner)
-        runners = [runner.remote(recipe_json, pools, i) for i in range(runners)]
-        sizes = {t.id: len(t.items) for t in tasks}
-        for result in ActorPool(runners).map_unordered(lambda a, t: a.run.remote(asdict(t), str(output)), tasks):
-            bar.update(sizes[result["task"]])
-            yield TaskResult(**{k: v for k, v in result.items() if k != "samples"})
+        count = min(self.workers, len(tasks))
+        _check_fits(ray, {"CPU": count * cpus, "GPU": 0.0}, pipeline, self.model_actors)
+        runner = ray.remote(num_cpus=cpus, **retries)(_TaskRunner)
+        idle = [runner.remote(recipe_json, pools, i) for i in range(count)]
+        todo, running = deque(tasks), {}
+        while todo or running:
+            while idle and todo:
+                actor, task = idle.pop(), todo.popleft()
+                running[actor.run.remote(asdict(task), str(output))] = (actor, task)
+            (done,), _ = ray.wait(list(running), num_returns=1)
+            actor, task = running.pop(done)
+            try:
+                result = TaskResult(**{k: v for k, v in ray.get(done).items() if k != "samples"})
+            except ray.exceptions.RayActorError:  # a fresh runner: that one has no restarts left
+                ray.kill(actor, no_restart=True)
+                actor = runner.remote(recipe_json, pools, len(idle) + len(running))
+                reason = f"its Ray worker process died in every try Ray made (at most {self.attempts})"
+                result = failed_result(recipe, task, reason)
+            idle.append(actor)
+            bar.update(len(task.items))
+            yield result
 
 
 def _check_fits(ray, needed: dict[str, float], pipeline: Pipeline, model_actors: int) -> None:
@@ -288,5 +304,5 @@ class _TaskRunner:
 
 def executor_for(config) -> Executor:
     if config.kind == "ray":
-        return RayExecutor(config.workers, config.address, config.model_actors)
+        return RayExecutor(config.workers, config.address, config.model_actors, config.task_attempts)
     return LocalExecutor(config.workers, config.task_attempts)
