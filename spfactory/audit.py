@@ -25,6 +25,7 @@ from skimage.metrics import structural_similarity
 from spfactory.build.boxes import iou
 from spfactory.core.engine import Pipeline
 from spfactory.core.masks import decode_rle
+from spfactory.core.paths import inside
 from spfactory.core.recipe import RecipeError
 from spfactory.core.sample import Reject, Sample
 from spfactory.show import overlay_target
@@ -190,7 +191,8 @@ def _audit_image(pipeline: Pipeline, task, item: Sample, root: Path, audit: Audi
                 if "mask" in truth[j]:
                     audit.masks.append(mask_scores(decode_rle(objects[i]["mask"]), decode_rle(truth[j]["mask"])))
         elif stage.name == "inpaint":
-            empty = _read_rgb(root / image_info["empty_file_name"])
+            # a COCO file may come from anyone: it names files in its folder only
+            empty = _read_rgb(inside(root, image_info["empty_file_name"]))
             target_boxes = [t["bbox"] for t in truth[:1]]  # export-coco writes the SP target first
             for sample in batch:
                 _inpaint_fidelity(sample, empty, target_boxes, audit, examples)

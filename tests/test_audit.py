@@ -1,5 +1,6 @@
 import json
 import math
+import shutil
 
 import numpy as np
 import pytest
@@ -73,3 +74,15 @@ def test_audit_of_ground_truth_backends_gives_the_known_answers(sim_run, tmp_pat
     assert json.loads((tmp_path / "report" / "audit.json").read_text())["detect"] == report["detect"]
     assert "detection precision / recall" in (tmp_path / "report" / "audit.md").read_text()
     assert (tmp_path / "report" / "examples.png").exists()
+
+
+def test_an_empty_file_name_outside_the_coco_folder_is_an_error_not_a_read(synthetic_run, tmp_path):
+    coco = export_coco(synthetic_run, tmp_path / "coco")
+    data = json.loads(coco.read_text())
+    outside = tmp_path / "private.jpg"
+    shutil.copyfile(tmp_path / "coco" / data["images"][0]["empty_file_name"], outside)  # a readable picture
+    data["images"][0]["empty_file_name"] = "../private.jpg"
+    coco.write_text(json.dumps(data))
+    raw = demo_build_recipe(coco, tmp_path / "unused", dilation=0) | {"categories": ["vase", "book", "laptop"]}
+    report = run_audit(validate_recipe(raw), tmp_path / "report", limit=2)
+    assert len(report["errors"]) == 1 and "'../private.jpg' is not a relative path inside" in report["errors"][0]
