@@ -104,7 +104,7 @@ def pick_samples(output: Path, split: str | None, count: int, seed: int) -> list
             chosen.append(raw)
         elif (j := rng.randint(0, i)) < count:
             chosen[j] = raw
-    return sorted((decode_sample(raw) for raw in chosen), key=lambda s: s["key"])
+    return sorted((decode_sample(raw, pictures_only=True) for raw in chosen), key=lambda s: s["key"])
 
 
 def make_gallery(output: str | Path, split: str | None = None, count: int = 24, seed: int = 0) -> tuple[Path, Path]:

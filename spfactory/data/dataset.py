@@ -58,6 +58,9 @@ class SPDataset(torch.utils.data.IterableDataset):
             torch.distributed or the RANK / WORLD_SIZE environment variables.
         as_tensors: float CHW image tensors and 1xHxW masks instead of numpy arrays.
 
+    The output of `load` or `download` alone holds the pictures only: `image_with_object` is set,
+    `image` and `target` are None.
+
     Every rank x worker reads a disjoint subset of whole shards, so one epoch yields each
     sample once overall (ranks get uneven counts when shards do not divide evenly). With
     DataLoader(persistent_workers=True) the workers keep the epoch they started with, so
@@ -108,7 +111,7 @@ class SPDataset(torch.utils.data.IterableDataset):
             rng = random.Random(f"{self.seed}-{self.epoch}-{self.rank}-{worker}")
             stream = stream.shuffle(self.shuffle_buffer, rng=rng)
         for raw in stream:
-            yield decode_sample(raw, self.as_tensors)
+            yield decode_sample(raw, self.as_tensors, pictures_only=True)
 
 
 def collate(samples: list[dict]) -> dict:

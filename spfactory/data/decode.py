@@ -25,17 +25,21 @@ def _rgb(data: bytes) -> np.ndarray:
     return np.ascontiguousarray(_image(data, cv2.IMREAD_COLOR)[..., ::-1])
 
 
-def decode_sample(raw: dict, as_tensors: bool = False) -> dict:
+def decode_sample(raw: dict, as_tensors: bool = False, pictures_only: bool = False) -> dict:
     """Decode a WebDataset sample dict ({"__key__", "jpg", "json", ...: bytes}) to arrays.
 
-    With `as_tensors`, images become float CHW tensors in [0, 1] and masks float 1xHxW."""
+    With `as_tensors`, images become float CHW tensors in [0, 1] and masks float 1xHxW. A sample
+    without the input image (jpg or png) or an object without its mask raises KeyError, unless
+    `pictures_only`: the output of `load` or `download` alone holds the picture (orig.jpg) and
+    nothing else, so its `image` and `target` (and such objects' `mask`) are None."""
     meta = json.loads(raw["json"])
     check_schema_version(meta)
-    objects = [{**o, "mask": decode_rle(o["mask"]) if "mask" in o else None} for o in meta["objects"]]
-    # a download- or load-only output has the picture alone (orig.jpg): no input, so no target either
-    image = raw.get("jpg", raw.get("png"))
-    target = None
-    if image is not None:
+    objects = [
+        {**o, "mask": decode_rle(o["mask"]) if "mask" in o or not pictures_only else None} for o in meta["objects"]
+    ]
+    image = target = None
+    if "jpg" in raw or "png" in raw or not pictures_only:
+        image = _rgb(raw["jpg"] if "jpg" in raw else raw["png"])
         target = np.zeros((meta["height"], meta["width"]), bool)
         for obj in objects:
             if obj["mask"] is not None:
@@ -43,7 +47,7 @@ def decode_sample(raw: dict, as_tensors: bool = False) -> dict:
     camera = meta.get("camera")
     sample = {
         "key": raw["__key__"],
-        "image": None if image is None else _rgb(image),
+        "image": image,
         "image_with_object": _rgb(raw["orig.jpg"]) if "orig.jpg" in raw else None,
         "target": target,
         "category": meta.get("category") or (objects[0]["category"] if objects else None),
