@@ -8,7 +8,9 @@ its SP target object (and maybe others), and the true scene without the target i
 - segment: IoU of each mask with its object's true mask, and how much of the object it covers
            (what the inpainter cannot remove if it is not covered);
 - inpaint: PSNR and SSIM of the inpainted image against the true empty render, inside the
-           hole and outside it (only for holes of the SP target: other objects are in both);
+           hole and outside it (only for holes of an SP target: other objects are in both; the
+           empty render lacks every SP target of the view, so the pixels of targets a sample
+           did not remove count neither inside nor outside);
 - verify:  how often the check is right: it should find the object on the original picture
            (reject) and not on the true empty render (pass); and how many inpainted outputs pass.
 """
@@ -152,6 +154,7 @@ def run_audit(recipe, report_dir: Path, limit: int | None = None, examples: int 
         )
     annotations_path = Path(recipe.source.annotations)
     root = annotations_path.parent
+    targets = _sp_targets(annotations_path)
     pipeline = Pipeline(recipe)
     for stage in pipeline.stages:
         stage.check()
@@ -164,7 +167,7 @@ def run_audit(recipe, report_dir: Path, limit: int | None = None, examples: int 
                 break
             seen += 1
             try:
-                _audit_image(pipeline, task, item, root, audit, examples)
+                _audit_image(pipeline, task, item, root, targets, audit, examples)
             except Exception as error:  # one bad image must not end the audit
                 audit.errors.append(f"{item.meta['source']['uri']}: {type(error).__name__}: {error}")
     report = audit.report()
@@ -174,7 +177,23 @@ def run_audit(recipe, report_dir: Path, limit: int | None = None, examples: int 
     return report
 
 
-def _audit_image(pipeline: Pipeline, task, item: Sample, root: Path, audit: Audit, examples: int) -> None:
+def _sp_targets(annotations_path: Path) -> dict[int, list[dict]]:
+    """Image id -> the COCO annotations of its SP targets (export-coco marks them): the objects
+    the true empty render lacks."""
+    try:
+        annotations = json.loads(annotations_path.read_text()).get("annotations", [])
+    except (OSError, ValueError) as error:
+        raise RecipeError(f"source.annotations: cannot read {annotations_path}: {error}") from None
+    targets: dict[int, list[dict]] = {}
+    for ann in annotations:
+        if ann.get("spfactory_target"):
+            targets.setdefault(ann["image_id"], []).append(ann)
+    return targets
+
+
+def _audit_image(
+    pipeline: Pipeline, task, item: Sample, root: Path, targets: dict[int, list[dict]], audit: Audit, examples: int
+) -> None:
     image_info = item.meta["extra"]["coco_image"]
     truth = item.meta["extra"]["ground_truth"]
     empty = None
@@ -193,9 +212,15 @@ def _audit_image(pipeline: Pipeline, task, item: Sample, root: Path, audit: Audi
         elif stage.name == "inpaint":
             # a COCO file may come from anyone: it names files in its folder only
             empty = _read_rgb(inside(root, image_info["empty_file_name"]))
-            target_boxes = [t["bbox"] for t in truth[:1]]  # export-coco writes the SP target first
+            absent = targets.get(image_info["id"], [])
+            target_boxes = [[x, y, x + w, y + h] for x, y, w, h in (a["bbox"] for a in absent)]
+            target_pixels = np.zeros(empty.shape[:2], bool)
+            for ann in absent:
+                target_pixels |= decode_rle(ann["segmentation"])
+            # with the SSIM window's margin: a window across such an object's edge sees it
+            target_pixels = cv2.dilate(target_pixels.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
             for sample in batch:
-                _inpaint_fidelity(sample, empty, target_boxes, audit, examples)
+                _inpaint_fidelity(sample, empty, target_boxes, target_pixels, audit, examples)
         elif stage.name == "verify":
             audit.verify["outputs"] += len(before)
             audit.verify["outputs_passed"] += len(batch)
@@ -205,20 +230,23 @@ def _audit_image(pipeline: Pipeline, task, item: Sample, root: Path, audit: Audi
             return
 
 
-def _inpaint_fidelity(sample: Sample, empty: np.ndarray, target_boxes: list, audit: Audit, examples: int) -> None:
+def _inpaint_fidelity(
+    sample: Sample, empty: np.ndarray, target_boxes: list, target_pixels: np.ndarray, audit: Audit, examples: int
+) -> None:
     removed = sample.meta["objects"]
     if not any(iou(o["bbox"], box) >= MATCH_IOU for o in removed for box in target_boxes):
         return  # a hole where another object was: that object is in the empty image too
     hole = np.zeros(empty.shape[:2], bool)
     for obj in removed:
         hole |= decode_rle(obj["mask"])
+    outside = ~(hole | target_pixels)  # a target this sample left in place differs from the empty render
     painted = sample.files["jpg"]
     audit.fidelity.append(
         {
             "psnr_inside": psnr(painted, empty, hole),
-            "psnr_outside": psnr(painted, empty, ~hole),
+            "psnr_outside": psnr(painted, empty, outside),
             "ssim_inside": ssim(painted, empty, hole),
-            "ssim_outside": ssim(painted, empty, ~hole),
+            "ssim_outside": ssim(painted, empty, outside),
         }
     )
     if len(audit.examples) < examples and len(audit.fidelity) % EXAMPLE_STRIDE == 1:
