@@ -69,7 +69,8 @@ class CLIPUNet(nn.Module):
         self, images: torch.Tensor, categories: list[str], receptacles: bool = False
     ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
         """images (B, 3, H, W) in [0, 1] and B category names -> logits (B, 1, H, W); with
-        `receptacles`, also the receptacle head's (B, len(RECEPTACLE_CLASSES), H, W) class logits."""
+        `receptacles`, also the receptacle head's class logits (B, len(RECEPTACLE_CLASSES), H/8, W/8),
+        at the encoder's stride 8: full-size class logits would double the cost of a training step."""
         if len(categories) != images.shape[0]:
             raise ValueError(f"{images.shape[0]} images but {len(categories)} categories")
         features = self.image_encoder(images)
@@ -83,8 +84,7 @@ class CLIPUNet(nn.Module):
         if self.receptacle_head is None:
             raise ValueError("this model has no receptacle head (model.receptacle_head: false)")
         coarse = F.interpolate(features[2], size=features[1].shape[-2:], mode="bilinear")
-        classes = self.receptacle_head(torch.cat([features[1], coarse], 1))
-        return logits, F.interpolate(classes, size=images.shape[-2:], mode="bilinear")
+        return logits, self.receptacle_head(torch.cat([features[1], coarse], 1))
 
     def frozen_prefixes(self) -> tuple[str, ...]:
         """State-dict prefixes of frozen pretrained weights: rebuilt from their source, never saved."""

@@ -33,9 +33,10 @@ def placement_loss(
 
 
 def receptacle_loss(logits: torch.Tensor, classes: torch.Tensor) -> torch.Tensor:
-    """Cross-entropy of the receptacle head's class logits (B, K, H, W) with the class map
-    (B, 1, H, W); unlabelled pixels (real images) do not count. 0 when no pixel is labelled."""
-    target = classes[:, 0].long()
+    """Cross-entropy of the receptacle head's class logits (B, K, h, w) with the class map
+    (B, 1, H, W), taken nearest-neighbour at the logits' size; unlabelled pixels (real images) do
+    not count. 0 when no pixel is labelled."""
+    target = F.interpolate(classes.float(), size=logits.shape[-2:], mode="nearest")[:, 0].long()
     if not (target != UNLABELLED).any():
         return logits.sum() * 0.0  # keeps the graph (DDP expects every parameter used)
     return F.cross_entropy(logits.float(), target, ignore_index=UNLABELLED)

@@ -189,7 +189,7 @@ def test_the_receptacle_head_gives_class_logits_per_pixel_and_is_saved():
     model = CLIPUNet(ModelConfig(**TINY, receptacle_head=True)).eval()
     images = torch.rand(2, 3, 40, 56)
     logits, classes = model(images, ["vase", "book"], receptacles=True)
-    assert logits.shape == (2, 1, 40, 56) and classes.shape == (2, len(RECEPTACLE_CLASSES), 40, 56)
+    assert logits.shape == (2, 1, 40, 56) and classes.shape == (2, len(RECEPTACLE_CLASSES), 5, 7)  # stride 8
     assert torch.equal(model(images, ["vase", "book"]), logits)  # predicting does not need the head
     with pytest.raises(ValueError, match="no receptacle head"):
         CLIPUNet(ModelConfig(**TINY))(images, ["vase", "book"], receptacles=True)
