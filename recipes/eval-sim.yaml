@@ -1,5 +1,9 @@
 # The README's result: CLIP-UNet (trained by recipes/train-sim.yaml) against the paper's
-# baselines on the 8 held-out rooms of out/sim-train (val split, by scene). CPU, about a minute.
+# baselines on the 8 held-out homes of out/sim-train (val split, by scene). CPU, about a minute.
+# Every report starts with the ground truth scored as a prediction (the metrics' self-check).
+# The centre ellipse's 5% is fixed, not tuned on these results. Prior+Detector with Table 5 priors
+# and the oracle detector predicts the metric's own labels: it is what a perfect segmenter of the
+# valid surfaces would score, an upper bound, not a baseline.
 # The VLM baselines need an OpenAI-compatible server: add e.g.
 #   - {method: vlm, prompt: gpt4v, base_url: http://localhost:8000/v1, model: llava-hf/llava-1.5-7b-hf}
 name: eval-sim
@@ -12,6 +16,7 @@ examples: {count: 10, stride: 37}
 methods:
   - {method: clip_unet, checkpoint: out/train-sim/model, label: CLIP-UNet (small encoder)}
   - {method: prior_detector, priors: table6, detector: oracle, label: Prior+Detector (oracle)}
+  - {method: prior_detector, priors: table5, detector: oracle, label: "Upper bound: oracle receptacles, Table 5"}
   - {method: centre, fraction: 0.05, label: Centre ellipse (5%)}
   - {method: surfaces}
   - {method: full}

@@ -17,11 +17,16 @@ data:
   batch_size: 16
   workers: 2
   val_batches: 4
+  target: placement  # as recipes/train-sim.yaml, the README's result
 model:
   input_size: [120, 160]
   image_encoder: {kind: small, channels: [16, 32, 64, 96]}
   text_encoder: {kind: minilm}
   decoder: [96, 64, 32, 16]
   head: [16]
-loss: {dice: 1.0, bce: 0.0}
+  norm: group
+  receptacle_head: true
+augment:
+  crop: {p: 0.5, scale: [0.5, 1.0]}
+loss: {dice: 1.0, bce: 1.0, receptacles: 1.0}
 optim: {kind: adamw, lr: 0.002, weight_decay: 0.0001, schedule: cosine, warmup_steps: 10}
