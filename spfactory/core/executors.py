@@ -74,7 +74,9 @@ class LocalExecutor(Executor):
             while todo or any(w.task for w in workers):
                 for i, worker in enumerate(workers):
                     if worker.task is None and todo:
-                        if not worker.process.is_alive():  # a fresh one for a dead one, once there is work for it
+                        if (
+                            worker.dead or not worker.process.is_alive()
+                        ):  # a fresh one for a dead one, once there is work
                             worker.stop()
                             workers[i] = worker = _Worker(context, recipe_json)
                         worker.start(todo.popleft(), output)
@@ -87,7 +89,8 @@ class LocalExecutor(Executor):
                     try:
                         result = worker.receive(bar)
                     except (EOFError, OSError):  # it died mid-task (OSError: in the middle of a message)
-                        worker.task = None
+                        # its pipe can close before the process is reaped, while is_alive() still says yes
+                        worker.task, worker.dead = None, True
                         tries[task.id] += 1
                         if tries[task.id] < self.attempts:
                             todo.appendleft(task)
@@ -118,6 +121,7 @@ class _Worker:
         self.process.start()
         theirs.close()  # only the worker holds its end: its death reads as end-of-file here
         self.task: Task | None = None
+        self.dead = False
 
     def start(self, task: Task, output: Path) -> None:
         self.task = task
