@@ -310,18 +310,22 @@ def test_overwrite_is_refused_while_a_run_writes_the_output(fault_stages, tmp_pa
     assert manifest(output)["complete"] and stats["samples"] + stats["rejected"] == 60  # the first run lost nothing
 
 
-@pytest.mark.slow  # worker processes start: about 5-15 s on 2 cores
-def test_a_worker_that_dies_takes_only_its_task_which_is_tried_again_then_failed(fault_stages, synthetic_run, tmp_path):
-    output = tmp_path / "crashing"
+def crashing_recipe(output, tmp_path, executor: str) -> dict:
+    """The synthetic recipe on 2 workers of `executor`, 2 tries a task, behind a stage whose worker
+    segfaults on train-000001 every time and exits at once on val-000000 the first time."""
     crash = {
         "stage": "crash_for_test",
         "segfault": ["train-000001"],
         "exit_once": {"val-000000": str(tmp_path / "once")},
     }
-    executor = {"kind": "local", "workers": 2, "task_attempts": 2}
-    stats = run_recipe(
-        synthetic_recipe(output, stages=[crash, *SYNTHETIC_RECIPE["stages"]], executor=executor), progress=False
-    )
+    executor = {"kind": executor, "workers": 2, "task_attempts": 2}
+    return synthetic_recipe(output, stages=[crash, *SYNTHETIC_RECIPE["stages"]], executor=executor)
+
+
+@pytest.mark.slow  # worker processes start: about 5-15 s on 2 cores
+def test_a_worker_that_dies_takes_only_its_task_which_is_tried_again_then_failed(fault_stages, synthetic_run, tmp_path):
+    output = tmp_path / "crashing"
+    stats = run_recipe(crashing_recipe(output, tmp_path, "local"), progress=False)
     assert stats["tasks"] == {"planned": 4, "finished": 3, "ran": 4, "failed": 1}
     assert (tmp_path / "once").exists()  # val-000000's first worker died, its second attempt ran
     rejects = [json.loads(line) for line in (output / "rejects.jsonl").read_text().splitlines()]

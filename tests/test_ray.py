@@ -72,17 +72,10 @@ def test_model_stages_run_in_actor_pools_and_write_what_the_local_executor_write
 def test_a_runner_that_dies_is_restarted_and_its_task_tried_again_then_failed(
     local_ray, fault_stages, synthetic_run, tmp_path
 ):
-    from tests.test_engine import sample_digest
+    from tests.test_engine import crashing_recipe, sample_digest
 
     output = tmp_path / "crashing"
-    crash = {
-        "stage": "crash_for_test",
-        "segfault": ["train-000001"],
-        "exit_once": {"val-000000": str(tmp_path / "once")},
-    }
-    executor = {"kind": "ray", "workers": 2, "task_attempts": 2}
-    recipe = synthetic_recipe(output, stages=[crash, *SYNTHETIC_RECIPE["stages"]], executor=executor)
-    stats = run_recipe(recipe, progress=False)
+    stats = run_recipe(crashing_recipe(output, tmp_path, "ray"), progress=False)
     assert stats["tasks"] == {"planned": 4, "finished": 3, "ran": 4, "failed": 1} and (tmp_path / "once").exists()
     rejects = [json.loads(line) for line in (output / "rejects.jsonl").read_text().splitlines()]
     assert [(r["task"], r["stage"], r["reason"]) for r in rejects if r["stage"] == "worker"] == [
