@@ -14,8 +14,8 @@ from pathlib import Path
 
 import memory_bench
 
-from spfactory.core.engine import run_recipe
 from spfactory.core.recipe import validate_recipe
+from spfactory.core.run import run_recipe
 from spfactory.export import export_coco
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the tests' tiny model builders

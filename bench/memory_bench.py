@@ -12,7 +12,7 @@ from pathlib import Path
 
 CHILD = r"""
 import json, sys
-from spfactory.core.engine import run_recipe
+from spfactory.core.run import run_recipe
 from spfactory.core.recipe import validate_recipe
 from spfactory.data import SPDataset
 recipe = validate_recipe(json.loads(sys.argv[1]))

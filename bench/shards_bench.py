@@ -8,7 +8,7 @@ from pathlib import Path
 
 import webdataset as wds
 
-from spfactory.core.engine import Task
+from spfactory.core.components import Task
 from spfactory.core.recipe import validate_recipe
 from spfactory.core.shards import ShardWriter, encode_file
 from spfactory.data import SPDataset

@@ -21,8 +21,8 @@ import sapien
 import webdataset as wds
 import yaml
 
-from spfactory.core.engine import run_recipe
 from spfactory.core.recipe import validate_recipe
+from spfactory.core.run import run_recipe
 from spfactory.data import shard_paths
 from spfactory.sim.scene import object_label
 from spfactory.sim.sources import scene_source

@@ -25,8 +25,8 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from spfactory.core.engine import run_recipe  # noqa: E402
 from spfactory.core.recipe import validate_recipe  # noqa: E402
+from spfactory.core.run import run_recipe  # noqa: E402
 from spfactory.train.losses import soft_dice  # noqa: E402
 from spfactory.train.recipe import load_train_recipe  # noqa: E402
 from spfactory.train.trainer import Trainer  # noqa: E402

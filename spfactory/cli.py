@@ -9,9 +9,11 @@ from typing import Annotated
 import typer
 import yaml
 
-from spfactory.core.engine import OutputConflict, StageCheckError, run_recipe
+from spfactory.core.components import StageCheckError
+from spfactory.core.output import OutputConflict
 from spfactory.core.recipe import RecipeError, load_recipe
 from spfactory.core.registry import UnknownComponent, lookup
+from spfactory.core.run import run_recipe
 
 app = typer.Typer(
     help="spfactory: Semantic Placement datasets: paired views rendered in SAPIEN (render-sim) and "

@@ -8,10 +8,10 @@ from __future__ import annotations
 import numpy as np
 from pydantic import Field
 
-from spfactory.core.engine import Source, Stage, Task, chunk_tasks
+from spfactory.core.components import Source, Stage, Task, chunk_tasks
 from spfactory.core.masks import encode_rle, mask_bbox
 from spfactory.core.recipe import Params
-from spfactory.core.registry import register_source, register_stage
+from spfactory.core.registry import register
 from spfactory.core.sample import Sample
 
 
@@ -21,7 +21,7 @@ class SyntheticParams(Params):
     val_fraction: float = Field(0.2, ge=0, le=1, description="share of tasks in the val split")
 
 
-@register_source
+@register("source")
 class SyntheticSource(Source):
     """Plans `samples` picture ids in tasks of `samples_per_task`; the last tasks go to val."""
 
@@ -37,7 +37,7 @@ class DrawParams(Params):
     size: int = Field(128, ge=16, description="picture width and height in pixels")
 
 
-@register_stage
+@register("stage")
 class DrawTabletop(Stage):
     """Draws each picture id: a table (receptacle 1) with an object standing on its top."""
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 from spfactory.core import registry
-from spfactory.core.engine import run_recipe
 from spfactory.core.recipe import recipe_model, validate_recipe
+from spfactory.core.run import run_recipe
 
 ROOT = Path(__file__).resolve().parents[1]
 

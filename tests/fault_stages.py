@@ -13,9 +13,9 @@ from pathlib import Path
 
 from pydantic import Field
 
-from spfactory.core.engine import Stage
+from spfactory.core.components import Stage
 from spfactory.core.recipe import Params
-from spfactory.core.registry import register_stage
+from spfactory.core.registry import register
 
 
 class CrashParams(Params):
@@ -27,7 +27,7 @@ class CrashParams(Params):
     )
 
 
-@register_stage
+@register("stage")
 class CrashForTest(Stage):
     """Ends its worker process as a crashing native library does: no exception, no cleanup."""
 
@@ -49,7 +49,7 @@ class GateParams(Params):
     opens: str = Field(description="the run waits here until this file exists (at most a minute in all)")
 
 
-@register_stage
+@register("stage")
 class GateForTest(Stage):
     """Holds a run in the middle of its first task until the test lets it go on."""
 

@@ -15,8 +15,10 @@ from typer.testing import CliRunner
 import spfactory
 from spfactory.cli import app
 from spfactory.core import registry
-from spfactory.core.engine import OutputConflict, Stage, derive_seed, run_recipe, task_marker
+from spfactory.core.components import Stage, derive_seed
+from spfactory.core.output import OutputConflict, task_marker
 from spfactory.core.recipe import recipe_model
+from spfactory.core.run import run_recipe
 from spfactory.core.sample import SCHEMA_VERSION
 from spfactory.data import SPDataset
 from tests.conftest import SYNTHETIC_RECIPE, synthetic_recipe
@@ -197,7 +199,7 @@ class Faulty(Stage):
 
 @pytest.fixture
 def faulty_stage():
-    registry.register_stage(Faulty)
+    registry.register("stage")(Faulty)
     recipe_model.cache_clear()
     yield
     del registry._registry["stage"]["faulty_for_test"]

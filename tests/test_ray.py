@@ -4,7 +4,7 @@ import os
 import pytest
 import ray
 
-from spfactory.core.engine import run_recipe
+from spfactory.core.run import run_recipe
 from tests.conftest import ROOT, SYNTHETIC_RECIPE, install_fault_stages, synthetic_recipe
 
 

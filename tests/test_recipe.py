@@ -157,12 +157,12 @@ def test_every_shipped_recipe_is_valid(recipe):
 
 def test_a_stage_with_backends_names_them_when_the_backend_is_wrong():
     from spfactory.core import registry
-    from spfactory.core.engine import Stage
+    from spfactory.core.components import Stage
 
     class Detect(Stage):
         name, backend = "detect_for_test", "owlv2"
 
-    registry.register_stage(Detect)
+    registry.register("stage")(Detect)
     try:
         assert registry.lookup("stage", "detect_for_test", "owlv2") is Detect
         with pytest.raises(registry.UnknownComponent, match="has no backend 'yolo'; valid backends: owlv2"):

@@ -21,9 +21,9 @@ from pydantic import Field, create_model
 from spfactory.build import boxes
 from spfactory.build.models import Device, check_device, check_model, load_model, load_pretrained, uses_gpu
 from spfactory.build.vocabulary import MERGE_OVERLAPPING, prompts_for
-from spfactory.core.engine import Resources, Stage, StageCheckError, Task
+from spfactory.core.components import Resources, Stage, StageCheckError, Task
 from spfactory.core.recipe import Params
-from spfactory.core.registry import register_stage
+from spfactory.core.registry import register
 from spfactory.core.sample import Reject, Sample
 
 GROUND_TRUTH_MODEL = "coco-ground-truth"
@@ -401,7 +401,7 @@ class ModelDetect(DetectorStage):
         return sample
 
 
-@register_stage
+@register("stage")
 class DetectOwlv2(ModelDetect):
     """Open-vocabulary detection with OWLv2 (transformers)."""
 
@@ -410,7 +410,7 @@ class DetectOwlv2(ModelDetect):
     Params = with_default_model(DetectParams, Owlv2Detector)
 
 
-@register_stage
+@register("stage")
 class DetectOwlViT(ModelDetect):
     """Open-vocabulary detection with OWL-ViT (transformers; the paper's appendix compares it)."""
 
@@ -419,7 +419,7 @@ class DetectOwlViT(ModelDetect):
     Params = with_default_model(DetectParams, OwlViTDetector)
 
 
-@register_stage
+@register("stage")
 class DetectGroundingDino(ModelDetect):
     """Open-vocabulary detection with Grounding DINO (transformers), prompted "a. b. c."."""
 
@@ -432,7 +432,7 @@ class CocoDetectParams(MergeParams):
     max_per_category: int = Field(4, ge=1, description="keep at most this many boxes per category (in file order)")
 
 
-@register_stage
+@register("stage")
 class DetectCoco(Stage):
     """The source's ground-truth boxes (meta["extra"]["ground_truth"]) as detections: no weights."""
 

@@ -31,8 +31,8 @@ import spfactory
 from spfactory.build.images import ImageError, ImageParams, decode_image, set_image
 from spfactory.build.sources import UrlSource
 from spfactory.core import registry
-from spfactory.core.engine import Resources, Stage, StageCheckError, Task
-from spfactory.core.registry import register_stage
+from spfactory.core.components import Resources, Stage, StageCheckError, Task
+from spfactory.core.registry import register
 from spfactory.core.sample import Reject, Sample
 
 USER_AGENT_TOKEN = "spfactory"  # X-Robots-Tag lines addressed to this agent apply to us
@@ -213,7 +213,7 @@ def _failure(error: requests.RequestException, params: DownloadParams) -> FetchE
     return FetchError(f"request failed: {detail}")
 
 
-@register_stage
+@register("stage")
 class Download(Stage):
     """Fetches each item's URL concurrently, checks and decodes it into files["orig.jpg"];
     records meta["extra"]["download"] = {status, final_url, bytes} and the original size."""

@@ -41,10 +41,10 @@ from spfactory.build.inpainters import (
     SDOptions,
     inpainter_for,
 )
-from spfactory.core.engine import Resources, Stage, Task, derive_seed
+from spfactory.core.components import Resources, Stage, Task, derive_seed
 from spfactory.core.masks import decode_rle
 from spfactory.core.recipe import Params
-from spfactory.core.registry import register_stage, tag
+from spfactory.core.registry import register, tag
 from spfactory.core.sample import Reject, Sample, hashed_key
 
 
@@ -261,7 +261,7 @@ def _object_mask(obj: dict, shape: tuple[int, int]) -> tuple[np.ndarray | None, 
     return mask, None
 
 
-@register_stage
+@register("stage")
 class OpenCVInpaint(Inpaint):
     """Inpaint with OpenCV (Telea or Navier-Stokes): no weights, fast, smooth fills."""
 
@@ -269,7 +269,7 @@ class OpenCVInpaint(Inpaint):
     Params = OpenCVParams
 
 
-@register_stage
+@register("stage")
 class LamaInpaint(Inpaint):
     """Inpaint with LaMa big-lama (TorchScript file): the paper's main inpainter."""
 
@@ -277,7 +277,7 @@ class LamaInpaint(Inpaint):
     Params = LamaParams
 
 
-@register_stage
+@register("stage")
 class SDInpaint(Inpaint):
     """Inpaint with a Stable Diffusion inpainting pipeline (diffusers), seeded per sample."""
 
@@ -285,7 +285,7 @@ class SDInpaint(Inpaint):
     Params = SDParams
 
 
-@register_stage
+@register("stage")
 class MixtureInpaint(Inpaint):
     """Per sample, one of several backends, picked by weight from the sample key and the recipe seed
     (the paper: lama 0.6, sd 0.4); the one used is in meta["extra"]["inpaint_backend"]."""

@@ -17,7 +17,7 @@ import numpy as np
 from pydantic import Field
 
 from spfactory.build.models import Device, check_device, looks_like_a_path, resolve_device, uses_gpu
-from spfactory.core.engine import StageCheckError
+from spfactory.core.components import StageCheckError
 from spfactory.core.recipe import Params
 
 LAMA_MULTIPLE = 8  # big-lama downsamples 3 times: its input sides must divide by 8

@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
-from spfactory.core.engine import StageCheckError
+from spfactory.core.components import StageCheckError
 
 Device = Literal["auto", "cpu", "cuda"]
 

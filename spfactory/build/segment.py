@@ -22,10 +22,10 @@ from pydantic import Field
 from spfactory.build import boxes
 from spfactory.build.detect import GROUND_TRUTH_MODEL, image_problem
 from spfactory.build.models import Device, check_device, check_model, load_model, load_pretrained, uses_gpu
-from spfactory.core.engine import Resources, Stage, Task
+from spfactory.core.components import Resources, Stage, Task
 from spfactory.core.masks import decode_rle, encode_rle
 from spfactory.core.recipe import Params
-from spfactory.core.registry import register_stage
+from spfactory.core.registry import register
 from spfactory.core.sample import Reject, Sample
 
 # A mask (HxW bool, the image's size), or the reason an object has none.
@@ -174,7 +174,7 @@ class SamParams(MaskParams):
     device: Device = Field("auto", description="auto (CUDA when available), cpu or cuda")
 
 
-@register_stage
+@register("stage")
 class SegmentSam(Stage):
     """Masks from Segment Anything (transformers), prompted with each box's centre point."""
 
@@ -251,7 +251,7 @@ def ground_truth_mask(obj: dict, truth: list[dict], size: tuple[int, int], match
     return union
 
 
-@register_stage
+@register("stage")
 class SegmentCoco(Stage):
     """The source's ground-truth masks (meta["extra"]["ground_truth"]), matched to objects by box."""
 

@@ -31,10 +31,10 @@ from pydantic import Field, model_validator
 from spfactory.build.images import ImageError, ImageParams, decode_image, set_image
 from spfactory.build.vocabulary import PROMPTS
 from spfactory.core import registry
-from spfactory.core.engine import Source, Stage, StageCheckError, Task, chunk_tasks
+from spfactory.core.components import Source, Stage, StageCheckError, Task, chunk_tasks
 from spfactory.core.paths import inside
 from spfactory.core.recipe import Params, RecipeError
-from spfactory.core.registry import register_source, register_stage
+from spfactory.core.registry import register
 from spfactory.core.sample import Reject, Sample, hashed_key
 
 IMAGE_EXTENSIONS = [".jpg", ".jpeg", ".png", ".webp", ".bmp", ".gif", ".tif", ".tiff"]
@@ -78,7 +78,7 @@ class FolderParams(SplitParams):
     extensions: list[str] = Field(IMAGE_EXTENSIONS, min_length=1, description="file name endings to take (any case)")
 
 
-@register_source
+@register("source")
 class ImageFolder(LocalSource):
     """Every image file under a folder, recursively, in sorted path order."""
 
@@ -117,7 +117,7 @@ class HFParams(SplitParams):
     cache_dir: str | None = Field(None, description="datasets cache folder (default: the Hugging Face cache)")
 
 
-@register_source
+@register("source")
 class HFDataset(LocalSource):
     """The rows of a Hugging Face dataset with an image column; items are row indices."""
 
@@ -189,7 +189,7 @@ class CocoParams(SplitParams):
     include_crowd: bool = Field(False, description="keep iscrowd annotations (regions of many objects) as ground truth")
 
 
-@register_source
+@register("source")
 class CocoSource(LocalSource):
     """A COCO dataset: each image, with its annotations of the recipe's categories as ground
     truth in meta["extra"]["ground_truth"] (images with none still flow; detect rejects them)."""
@@ -321,7 +321,7 @@ class LaionParams(SplitParams):
         return self
 
 
-@register_source
+@register("source")
 class LaionParquet(UrlSource):
     """Image URLs from LAION-style metadata parquet: rows whose caption matches the queries,
     together with (optionally) the nearest neighbours of query embeddings in an embedding index.
@@ -466,7 +466,7 @@ def knn_rows(knn: KnnParams) -> dict[int, float]:
 # --------------------------------------------------------------------------- load
 
 
-@register_stage
+@register("stage")
 class Load(Stage):
     """Reads and decodes the images of a local source (image_folder, hf_dataset, coco) into
     files["orig.jpg"]; unreadable, corrupt or oversized files are rejected with the reason."""

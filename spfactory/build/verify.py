@@ -27,7 +27,7 @@ from spfactory.build.detect import (
     OwlViTDetector,
     with_default_model,
 )
-from spfactory.core.registry import register_stage
+from spfactory.core.registry import register
 from spfactory.core.sample import Reject, Sample
 
 
@@ -73,7 +73,7 @@ class ModelVerify(DetectorStage):
         return sample
 
 
-@register_stage
+@register("stage")
 class VerifyOwlv2(ModelVerify):
     """Re-detection with OWLv2 on the inpainted image."""
 
@@ -82,7 +82,7 @@ class VerifyOwlv2(ModelVerify):
     Params = with_default_model(VerifyParams, Owlv2Detector)
 
 
-@register_stage
+@register("stage")
 class VerifyOwlViT(ModelVerify):
     """Re-detection with OWL-ViT on the inpainted image."""
 
@@ -91,7 +91,7 @@ class VerifyOwlViT(ModelVerify):
     Params = with_default_model(VerifyParams, OwlViTDetector)
 
 
-@register_stage
+@register("stage")
 class VerifyGroundingDino(ModelVerify):
     """Re-detection with Grounding DINO on the inpainted image."""
 

@@ -1,122 +1,24 @@
-"""The engine: a recipe's source plans tasks, each task's items flow through the stages, and
-the survivors are written to that task's shards.
+"""The run loop of one task: the source reads its items, they flow through the stages in
+batches, and the survivors are written to the task's shards, then its marker.
 
-A task is one slice of the input and one group of output shards. When a task finishes, a
-marker file records its shards, rejects and stats; a re-run skips tasks with a marker and
-redoes the rest from scratch, so a killed run resumes with no duplicates and no holes.
 `run_task` is all an executor calls: it runs the same in this process, a process pool or a
-Ray worker."""
+Ray worker. Runs as a whole (plan, claim the output, execute, finalise) are `spfactory.core.run`."""
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
-import hashlib
-import json
-import os
 import time
-from collections import defaultdict
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any
 
 import spfactory
 from spfactory.core import centroids, registry
-from spfactory.core.recipe import Params, recipe_hash, validate_recipe
-from spfactory.core.sample import SCHEMA_VERSION, Reject, Sample
+from spfactory.core.components import Stage, Task, derive_seed
+from spfactory.core.output import TaskResult, task_marker, write_json_atomic
+from spfactory.core.recipe import recipe_hash, validate_recipe
+from spfactory.core.sample import Reject, Sample
 from spfactory.core.shards import ShardWriter
-
-STATE_DIR = ".spfactory"  # inside the output folder: the recipe it was made by, task markers
-
-
-@dataclass(frozen=True)
-class Resources:
-    """What a stage needs, so executors can place it (GPU stages on GPU workers)."""
-
-    cpus: float = 1
-    gpus: float = 0
-    batch_size: int = 1
-    model: bool = False  # loads a model in setup(): the ray executor serves it from a pool of actors
-
-
-@dataclass
-class Task:
-    id: str  # also the shard name prefix: "<split>-<index>"
-    split: str
-    items: list[Any]  # JSON-serialisable descriptions of the input, read by the source
-    seed: int = 0
-
-
-class Source:
-    """Plans the tasks of a run and reads each task's items."""
-
-    name: ClassVar[str]
-    Params: ClassVar[type[Params]] = Params
-    simulator: ClassVar[bool] = False  # run by `spfactory render-sim` rather than `build`
-
-    def __init__(self, params: Params, recipe):
-        self.params, self.recipe = params, recipe
-
-    def plan(self) -> list[Task]:
-        raise NotImplementedError
-
-    def read(self, task: Task) -> Iterator[Any]:
-        yield from task.items
-
-
-class StageCheckError(ValueError):
-    """A stage cannot run as configured (a missing model, say); the message says what to pass."""
-
-
-class Stage:
-    """One step: a batch of items in, the survivors (or `Reject`s) out.
-
-    `setup()` runs once per worker process before its first task (load models there)."""
-
-    name: ClassVar[str]
-    backend: ClassVar[str | None] = None
-    Params: ClassVar[type[Params]] = Params
-    resources: ClassVar[Resources] = Resources()
-
-    def __init__(self, params: Params, recipe):
-        self.params, self.recipe = params, recipe
-        # seconds by part of the work (e.g. build / render / label), added up by the stage;
-        # the engine reports each task's share in stats.json under the stage's `parts`
-        self.timings: dict[str, float] = defaultdict(float)
-
-    def check(self) -> None:
-        """Cheap checks run once before any task, in the main process (e.g. that a model
-        path exists); raise `StageCheckError` with what to pass instead."""
-
-    def setup(self) -> None:
-        pass
-
-    def process(self, batch: list[Any], task: Task) -> Iterable[Any]:
-        raise NotImplementedError
-
-    def provenance(self) -> dict:
-        params = self.params.model_dump(mode="json", exclude={"stage", "backend"})
-        return {"stage": self.name, "backend": self.backend, "params": params}
-
-
-def chunk_tasks(items: list, per_task: int, val_fraction: float) -> list[Task]:
-    """Cut items into tasks of `per_task`; the last `val_fraction` of the tasks form the val split
-    (whole tasks, so a shard never mixes splits)."""
-    chunks = [items[i : i + per_task] for i in range(0, len(items), per_task)]
-    n_val = round(len(chunks) * val_fraction)
-    tasks, counters = [], {"train": 0, "val": 0}
-    for i, chunk in enumerate(chunks):
-        split = "val" if i >= len(chunks) - n_val else "train"
-        tasks.append(Task(f"{split}-{counters[split]:06d}", split, chunk))
-        counters[split] += 1
-    return tasks
-
-
-def derive_seed(seed: int, *parts: object) -> int:
-    """A 63-bit seed from the recipe seed and a name (a task id), stable across runs and machines."""
-    digest = hashlib.sha256(json.dumps([seed, *map(str, parts)]).encode()).digest()
-    return int.from_bytes(digest[:8], "little") >> 1
 
 
 @dataclass
@@ -126,25 +28,6 @@ class StageStats:
     rejected: int = 0
     seconds: float = 0.0
     parts: dict[str, float] = field(default_factory=dict)  # the stage's own split of its time
-
-
-@dataclass
-class TaskResult:
-    task: str
-    recipe_hash: str
-    shards: list[dict]
-    rejects: list[dict]
-    stats: dict[str, dict]
-    # what made the task's shards: a resume by another version is refused (see finished_results)
-    spfactory_version: str = spfactory.__version__
-    schema_version: int = SCHEMA_VERSION
-    failed: str | None = None  # why the task made nothing (its worker died every attempt); never marked done
-    seconds: float = 0.0
-    targets: dict = field(default_factory=centroids.empty)  # where the written samples' targets lie
-    samples: int = field(init=False)
-
-    def __post_init__(self):
-        self.samples = sum(s["samples"] for s in self.shards)
 
 
 class Pipeline:
@@ -260,10 +143,6 @@ def stage_labels(stages: list[Stage]) -> list[str]:
     return labels
 
 
-def task_marker(output: Path, task_id: str) -> Path:
-    return output / STATE_DIR / "tasks" / f"{task_id}.json"
-
-
 def run_task(
     pipeline: Pipeline, task: Task, output: Path, on_items: Callable[[int], None] = lambda n: None
 ) -> TaskResult:
@@ -329,206 +208,8 @@ def run_task(
         task.id, pipeline.hash, shards, rejects, {k: asdict(v) for k, v in stats.items()}, targets=targets
     )
     result.seconds = time.perf_counter() - start
-    _write_json_atomic(task_marker(output, task.id), asdict(result))
+    write_json_atomic(task_marker(output, task.id), asdict(result))
     return result
-
-
-def _write_json_atomic(path: Path, data: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as f:
-        json.dump(data, f, indent=1)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-class OutputConflict(RuntimeError):
-    """The output folder is not this run's to write: someone else's files, the output of another
-    recipe or spfactory version, or a run writing it now."""
-
-
-@contextlib.contextmanager
-def claim_output(recipe, output: Path, overwrite: bool) -> Iterator[None]:
-    """Hold `output` for this recipe while the run writes it.
-
-    A folder spfactory did not make is refused whatever `overwrite` says. Then the lock is
-    taken, before anything is deleted, so a folder another run is writing is refused too; only
-    then is an output of another recipe refused or, with `overwrite`, emptied."""
-    state = output / STATE_DIR / "recipe.json"
-    if output.exists() and not state.exists() and any(p.name != STATE_DIR for p in output.iterdir()):
-        raise OutputConflict(
-            f"{output} exists and was not made by spfactory (it has no {STATE_DIR}/recipe.json), so spfactory "
-            "neither writes into it nor deletes it. Choose another output folder, or an empty one."
-        )
-    lock_path = output / STATE_DIR / "lock"
-    lock_path.parent.mkdir(parents=True, exist_ok=True)
-    with open(lock_path, "a") as lock:
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise OutputConflict(
-                f"another spfactory run is writing to {output}; wait for it, or stop it (--overwrite does not "
-                "replace an output while a run writes it)"
-            ) from None
-        current = recipe_hash(recipe)
-        if overwrite:
-            _empty(output, keep=lock_path)
-        elif state.exists():
-            try:
-                previous = json.loads(state.read_text())
-            except ValueError:
-                raise OutputConflict(
-                    f"{state} is damaged, so spfactory cannot tell which recipe made {output}. "
-                    "Pass --overwrite to delete the folder and start again."
-                ) from None
-            if previous["recipe_hash"] != current:
-                changed = _changed_keys(previous["recipe"], recipe.model_dump(mode="json"))
-                raise OutputConflict(
-                    f"{output} holds the output of a different recipe ({previous['name']!r}; changed: "
-                    f"{', '.join(changed) or 'the recipe'}). Choose another output folder, "
-                    "or pass --overwrite to delete it and start again."
-                )
-        recorded = {"name": recipe.name, "recipe_hash": current, "recipe": recipe.model_dump(mode="json")}
-        _write_json_atomic(state, recorded)
-        yield
-
-
-def _empty(output: Path, keep: Path) -> None:
-    """Delete all `output` holds but `keep`, the lock this run holds (a new lock file would let a
-    second run in beside this one)."""
-    for path in sorted(output.rglob("*"), reverse=True):  # a folder's contents before the folder
-        if path not in (keep, keep.parent):
-            path.rmdir() if path.is_dir() and not path.is_symlink() else path.unlink()
-
-
-def _changed_keys(old: Any, new: Any, path: str = "") -> list[str]:
-    """Dotted paths where two resolved recipes differ (what made an output 'different')."""
-    if isinstance(old, dict) and isinstance(new, dict):
-        keys = [k for k in {**old, **new} if k not in ("output", "executor", "description")]
-        return [c for k in keys for c in _changed_keys(old.get(k), new.get(k), f"{path}{k}.")]
-    if isinstance(old, list) and isinstance(new, list) and len(old) == len(new):
-        return [c for i, (a, b) in enumerate(zip(old, new)) for c in _changed_keys(a, b, f"{path}{i}.")]
-    return [path.rstrip(".")] if old != new else []
-
-
-def finished_results(output: Path, tasks: list[Task], current_hash: str) -> dict[str, TaskResult]:
-    """The tasks whose marker is readable and whose shards are all there at their recorded size."""
-    done = {}
-    for task in tasks:
-        marker = task_marker(output, task.id)
-        if not marker.exists():
-            continue
-        try:
-            data = json.loads(marker.read_text())
-            data.pop("samples")
-            # (absent from markers written before they recorded the versions)
-            made_by = data.get("spfactory_version"), data.get("schema_version")
-            result = TaskResult(**data)
-        except (ValueError, KeyError, TypeError, AttributeError):  # a damaged marker: redo the task
-            marker.unlink()
-            continue
-        if made_by != (spfactory.__version__, SCHEMA_VERSION):
-            version, schema = made_by
-            maker = f"spfactory {version}" if version else "an spfactory that recorded no version"
-            raise OutputConflict(
-                f"{output} holds shards made by {maker} (sample format {schema or 1}), and this is spfactory "
-                f"{spfactory.__version__} (sample format {SCHEMA_VERSION}): resuming would mix samples of both in "
-                "one dataset. Pass --overwrite to delete it and start again, or choose a new output folder."
-            )
-        intact = all(
-            (output / s["path"]).exists() and (output / s["path"]).stat().st_size == s["bytes"] for s in result.shards
-        )
-        if result.recipe_hash == current_hash and intact:
-            done[task.id] = result
-    return done
-
-
-def finalize(output: Path, pipeline: Pipeline, tasks: list[Task], results: dict[str, TaskResult], ran: int) -> dict:
-    """Write rejects.jsonl, stats.json and manifest.json from the task markers, in plan order."""
-    ordered = [results[t.id] for t in tasks if t.id in results]
-    failed = [result for result in ordered if result.failed]
-    with open(output / "rejects.jsonl.tmp", "w") as f:
-        for result in ordered:
-            for reject in result.rejects:
-                f.write(json.dumps({"task": result.task, **reject}) + "\n")
-    os.replace(output / "rejects.jsonl.tmp", output / "rejects.jsonl")
-
-    totals: dict[str, dict] = {}
-    for result in ordered:
-        for name, numbers in result.stats.items():
-            into = totals.setdefault(name, {})
-            for key, value in numbers.items():
-                if isinstance(value, dict):  # a stage's parts
-                    for part, seconds in value.items():
-                        into.setdefault(key, {}).setdefault(part, 0.0)
-                        into[key][part] += seconds
-                else:
-                    into[key] = into.get(key, 0) + value
-    targets = centroids.empty()
-    for result in ordered:
-        centroids.merge(targets, result.targets)
-    stats = {
-        "tasks": {"planned": len(tasks), "finished": len(ordered) - len(failed), "ran": ran, "failed": len(failed)},
-        "samples": sum(r.samples for r in ordered),
-        "rejected": sum(len(r.rejects) for r in ordered),
-        "stages": totals,
-        "targets": {**targets, "centre_share": centroids.centre_share(targets)},
-    }
-    _write_json_atomic(output / "stats.json", stats)
-
-    versions = {"spfactory": spfactory.__version__, **_library_versions()}
-    shards = [shard for result in ordered for shard in result.shards]
-    splits: dict[str, int] = {}
-    for shard in shards:
-        splits[shard["split"]] = splits.get(shard["split"], 0) + shard["samples"]
-    manifest = {
-        "recipe": pipeline.recipe.model_dump(mode="json"),
-        "recipe_hash": pipeline.hash,
-        "complete": len(ordered) == len(tasks) and not failed,
-        "versions": versions,
-        "splits": splits,
-        "shards": shards,
-    }
-    _write_json_atomic(output / "manifest.json", manifest)
-    return stats
-
-
-def _library_versions() -> dict[str, str]:
-    from importlib.metadata import PackageNotFoundError, version
-
-    found = {}
-    for name in ("numpy", "webdataset", "pycocotools", "opencv-python-headless", "sapien", "trimesh", "torch"):
-        try:
-            found[name] = version(name)
-        except PackageNotFoundError:
-            pass
-    return found
-
-
-def run_recipe(recipe, overwrite: bool = False, progress: bool = True) -> dict:
-    """Run (or resume) a validated recipe; returns the run's stats."""
-
-    output = Path(recipe.output)
-    pipeline = Pipeline(recipe)
-    for stage in pipeline.stages:
-        stage.check()  # before anything is written
-    tasks = pipeline.plan()
-    with claim_output(recipe, output, overwrite):  # two runs writing one folder would delete each other's parts
-        return _run_tasks(recipe, pipeline, tasks, output, progress)
-
-
-def _run_tasks(recipe, pipeline: Pipeline, tasks: list[Task], output: Path, progress: bool) -> dict:
-    from spfactory.core.executors import executor_for
-
-    results = finished_results(output, tasks, pipeline.hash)
-    pending = [t for t in tasks if t.id not in results]
-    for leftover in (output / "shards").glob("*.tmp"):
-        leftover.unlink()  # partial tars of a killed run: their tasks are pending again
-    executor = executor_for(recipe.executor)
-    for result in executor.run(recipe, pending, output, progress=progress, skipped=len(results)):
-        results[result.task] = result
-    return finalize(output, pipeline, tasks, results, ran=len(pending))
 
 
 def recipe_from_json(data: dict):

@@ -20,7 +20,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from spfactory.core.engine import Pipeline, Stage, Task, TaskResult, recipe_from_json, run_task
+from spfactory.core.components import Stage, Task
+from spfactory.core.engine import Pipeline, recipe_from_json, run_task
+from spfactory.core.output import TaskResult
 from spfactory.core.recipe import recipe_hash
 from spfactory.core.sample import Reject
 

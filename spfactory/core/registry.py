@@ -1,9 +1,13 @@
-"""Stages and sources by name, so recipes can pick them.
+"""Every pluggable component by kind and name, so recipes can pick them.
 
-Components register themselves with the decorators below when their module is imported.
-Built-in modules are found through the `spfactory.components` entry point group in
-pyproject.toml, so the core never imports the layers above it, and other packages can add
-their own stages the same way."""
+Kinds: `source` and `stage` (the pipeline), `detector`, `segmenter` and `inpainter` (model
+backends), `method` and `metric` (evaluation), `predictor` (embodied placement). A component is
+a class with a `name` (and for some kinds a `backend`) that registers itself with
+`@register(kind)` when its module is imported. Built-in modules are found through the
+`spfactory.components` entry point group in pyproject.toml, so the core never imports the layers
+above it, and other packages can add their own components the same way. Component modules keep
+their heavy imports (torch, models, the simulator) inside the functions that use them, so
+listing and validating components stays fast."""
 
 from __future__ import annotations
 
@@ -12,8 +16,8 @@ from typing import TypeVar
 
 T = TypeVar("T", bound=type)
 
-_KINDS = ("source", "stage")
-_registry: dict[str, dict[str, type]] = {kind: {} for kind in _KINDS}
+KINDS = ("source", "stage", "detector", "segmenter", "inpainter", "method", "metric", "predictor")
+_registry: dict[str, dict[str, type]] = {kind: {} for kind in KINDS}
 _loaded = False
 
 
@@ -25,7 +29,11 @@ def tag(name: str, backend: str | None) -> str:
     return f"{name}:{backend}" if backend else name
 
 
-def _register(kind: str):
+def register(kind: str):
+    """Class decorator: make `cls` the `kind` named `cls.name` (and `cls.backend`, if it has one)."""
+    if kind not in _registry:
+        raise ValueError(f"unknown component kind {kind!r}; kinds: {', '.join(KINDS)}")
+
     def decorator(cls: T) -> T:
         key = tag(cls.name, getattr(cls, "backend", None))
         existing = _registry[kind].get(key)
@@ -35,10 +43,6 @@ def _register(kind: str):
         return cls
 
     return decorator
-
-
-register_source = _register("source")
-register_stage = _register("stage")
 
 
 def load_components() -> None:

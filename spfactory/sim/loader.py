@@ -109,7 +109,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from spfactory.core.recipe import Params, RecipeError
-from spfactory.core.registry import register_source
+from spfactory.core.registry import register
 from spfactory.sim.catalog import (
     FLOOR,
     OBJECT_CATEGORIES,
@@ -1013,7 +1013,7 @@ class HabitatParams(Params):
         return self
 
 
-@register_source
+@register("source")
 class HabitatScenes(_LoadedSource):
     """Scenes of a Habitat scene dataset (HSSD): scene instances of GLB objects with categories."""
 
@@ -1073,7 +1073,7 @@ class MeshScenesParams(Params):
     val_scenes: list[str] = Field([], description="scene ids (or glob patterns) that form the val split")
 
 
-@register_source
+@register("source")
 class MeshScenes(_LoadedSource):
     """Scenes written as GLB/OBJ meshes listed in a JSON file per scene (the plain format)."""
 

@@ -13,9 +13,9 @@ from functools import partial
 from pydantic import Field, model_validator
 
 from spfactory.core import registry
-from spfactory.core.engine import Source, Task
+from spfactory.core.components import Source, Task
 from spfactory.core.recipe import Params, RecipeError
-from spfactory.core.registry import register_source
+from spfactory.core.registry import register
 from spfactory.sim.catalog import OBJECT_CATEGORIES
 from spfactory.sim.homes import MAX_ROOMS, generate_home
 from spfactory.sim.layout import ROOM_TYPES, generate_scene
@@ -110,7 +110,7 @@ class RoomsParams(Params):
         return self
 
 
-@register_source
+@register("source")
 class Rooms(SceneSource):
     """Procedural rooms (floor, walls, furniture from appendix Table 5, objects resting on it)."""
 

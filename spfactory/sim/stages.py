@@ -21,10 +21,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydantic import Field, model_validator
 
-from spfactory.core.engine import Stage, Task
+from spfactory.core.components import Stage, Task
 from spfactory.core.masks import encode_rle, mask_bbox
 from spfactory.core.recipe import Params
-from spfactory.core.registry import register_stage
+from spfactory.core.registry import register
 from spfactory.core.sample import Reject, Sample
 from spfactory.sim import exploration, navigation
 from spfactory.sim.catalog import FLOOR, OBJECT_CATEGORIES
@@ -133,7 +133,7 @@ class _View:
     viewpoint: dict
 
 
-@register_stage
+@register("stage")
 class RenderViews(Stage):
     """Per scene: polar and/or frontier views; per view, renders with and without the object."""
 

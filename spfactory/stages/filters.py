@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from pydantic import Field
 
-from spfactory.core.engine import Stage
+from spfactory.core.components import Stage
 from spfactory.core.masks import mask_area
 from spfactory.core.recipe import Params
-from spfactory.core.registry import register_stage
+from spfactory.core.registry import register
 from spfactory.core.sample import Reject, Sample
 
 
@@ -16,7 +16,7 @@ class ObjectAreaParams(Params):
     max_fraction: float = Field(1.0, ge=0, le=1, description="reject when any object covers more (the paper: 0.08)")
 
 
-@register_stage
+@register("stage")
 class ObjectArea(Stage):
     """Keep samples whose every object mask covers between min_fraction and max_fraction of the image."""
 

@@ -18,8 +18,8 @@ from PIL import Image
 
 import spfactory.build.download  # noqa: F401  (registers the download stage)
 import spfactory.build.sources  # noqa: F401  (registers the sources and the load stage)
-from spfactory.core.engine import run_recipe
 from spfactory.core.recipe import validate_recipe
+from spfactory.core.run import run_recipe
 
 RED, BLUE = (220, 30, 30), (30, 30, 220)
 

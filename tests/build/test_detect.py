@@ -14,8 +14,9 @@ from spfactory.build.detect import (
     prompt_text,
     select,
 )
-from spfactory.core.engine import StageCheckError, Task, run_recipe
+from spfactory.core.components import StageCheckError, Task
 from spfactory.core.recipe import validate_recipe
+from spfactory.core.run import run_recipe
 from spfactory.core.sample import Reject
 from tests.build.tiny_models import (
     build_grounding_dino,

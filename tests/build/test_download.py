@@ -15,7 +15,7 @@ import requests
 
 from spfactory.build.download import Download, DownloadParams, FetchError, check_url, fetch_with_retries, opt_out
 from spfactory.build.sources import new_sample
-from spfactory.core.engine import StageCheckError, Task
+from spfactory.core.components import StageCheckError, Task
 from spfactory.core.recipe import validate_recipe
 from tests.build.conftest import BLUE, RED, near, run_build
 

@@ -14,9 +14,11 @@ from spfactory.build.inpaint import composite, hashed_object_key
 from spfactory.build.inpainters import diffusion_size, pad_to_multiple
 from spfactory.core import recipe as recipe_module
 from spfactory.core import registry
-from spfactory.core.engine import Pipeline, Source, StageCheckError, Task, run_recipe
+from spfactory.core.components import Source, StageCheckError, Task
+from spfactory.core.engine import Pipeline
 from spfactory.core.masks import encode_rle, mask_bbox
 from spfactory.core.recipe import Params, RecipeError, validate_recipe
+from spfactory.core.run import run_recipe
 from spfactory.core.sample import Reject, Sample, hashed_key
 from spfactory.data import SPDataset
 from tests.build.tiny_models import sd_inpaint_pipeline
@@ -88,7 +90,7 @@ class HandMadeSource(Source):
 @pytest.fixture
 def hand_made_source():
     """Registers the test source for one test, then removes it (so the committed schema stays right)."""
-    registry.register_source(HandMadeSource)
+    registry.register("source")(HandMadeSource)
     recipe_module.recipe_model.cache_clear()
     yield HandMadeSource.name
     del registry._registry["source"][HandMadeSource.name]

@@ -18,9 +18,10 @@ from spfactory.build.segment import (
 )
 from spfactory.core import recipe as recipe_module
 from spfactory.core import registry
-from spfactory.core.engine import Source, StageCheckError, Task, run_recipe
+from spfactory.core.components import Source, StageCheckError, Task
 from spfactory.core.masks import decode_rle, encode_rle
 from spfactory.core.recipe import validate_recipe
+from spfactory.core.run import run_recipe
 from spfactory.core.sample import Reject
 from tests.build.tiny_models import build_owlv2, build_sam, recipe_stages, source_sample
 
@@ -190,7 +191,7 @@ class HandMadeImages(Source):
 
 @pytest.fixture
 def hand_made_source():
-    registry.register_source(HandMadeImages)
+    registry.register("source")(HandMadeImages)
     recipe_module.recipe_model.cache_clear()  # the recipe model is built from the registered components
     yield
     del registry._registry["source"][HandMadeImages.name]

@@ -14,7 +14,7 @@ from PIL import Image
 from spfactory.build import sources
 from spfactory.build.images import ImageError, ImageParams, decode_image
 from spfactory.build.sources import LaionParquet, Load, knn_rows
-from spfactory.core.engine import StageCheckError
+from spfactory.core.components import StageCheckError
 from spfactory.core.masks import decode_rle, encode_rle, mask_area, mask_bbox
 from spfactory.core.recipe import RecipeError, validate_recipe
 from spfactory.core.sample import hashed_key

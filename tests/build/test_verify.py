@@ -5,8 +5,9 @@ import torch
 import spfactory.build.detect  # noqa: F401  (registers the detect stages)
 from spfactory.build.detect import Detection
 from spfactory.build.verify import verification
-from spfactory.core.engine import StageCheckError, Task, run_recipe
+from spfactory.core.components import StageCheckError, Task
 from spfactory.core.recipe import validate_recipe
+from spfactory.core.run import run_recipe
 from spfactory.core.sample import Reject, Verification
 from tests.build.tiny_models import build_grounding_dino, build_owlvit, recipe_stages, source_sample
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from spfactory.core.engine import run_recipe
 from spfactory.core.recipe import validate_recipe
+from spfactory.core.run import run_recipe
 from spfactory.data import SPDataset
 from tests.sim.scene_files import truncate_file, write_plain_scene
 

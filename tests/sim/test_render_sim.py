@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 import webdataset as wds
 
-from spfactory.core.engine import run_recipe
 from spfactory.core.recipe import validate_recipe
+from spfactory.core.run import run_recipe
 from spfactory.data import SPDataset, shard_paths
 from spfactory.sim.catalog import FLOOR, VALID_RECEPTACLES
 from spfactory.sim.sources import scene_source

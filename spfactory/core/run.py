@@ -1,0 +1,34 @@
+"""A whole run: build the pipeline, check its stages, plan, claim the output folder, hand the
+pending tasks to the recipe's executor and finalise the folder from the task markers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from spfactory.core.components import Task
+from spfactory.core.engine import Pipeline
+from spfactory.core.executors import executor_for
+from spfactory.core.output import claim_output, finalize, finished_results
+
+
+def run_recipe(recipe, overwrite: bool = False, progress: bool = True) -> dict:
+    """Run (or resume) a validated recipe; returns the run's stats."""
+
+    output = Path(recipe.output)
+    pipeline = Pipeline(recipe)
+    for stage in pipeline.stages:
+        stage.check()  # before anything is written
+    tasks = pipeline.plan()
+    with claim_output(recipe, output, overwrite):  # two runs writing one folder would delete each other's parts
+        return _run_tasks(recipe, pipeline, tasks, output, progress)
+
+
+def _run_tasks(recipe, pipeline: Pipeline, tasks: list[Task], output: Path, progress: bool) -> dict:
+    results = finished_results(output, tasks, pipeline.hash)
+    pending = [t for t in tasks if t.id not in results]
+    for leftover in (output / "shards").glob("*.tmp"):
+        leftover.unlink()  # partial tars of a killed run: their tasks are pending again
+    executor = executor_for(recipe.executor)
+    for result in executor.run(recipe, pending, output, progress=progress, skipped=len(results)):
+        results[result.task] = result
+    return finalize(output, recipe, tasks, results, ran=len(pending))
