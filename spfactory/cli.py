@@ -2,18 +2,16 @@
 
 from __future__ import annotations
 
+import functools
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated
 
 import typer
 import yaml
 
-from spfactory.core.components import StageCheckError
-from spfactory.core.output import OutputConflict
-from spfactory.core.recipe import RecipeError, load_recipe
-from spfactory.core.registry import UnknownComponent, lookup
-from spfactory.core.run import run_recipe
+from spfactory.core.errors import UserError
 
 app = typer.Typer(
     help="spfactory: Semantic Placement datasets: paired views rendered in SAPIEN (render-sim) and "
@@ -50,37 +48,69 @@ def _fail(message: str, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
-def _user_errors():
-    """The errors a user can fix: shown as one message with exit code 2, never a traceback."""
-    from spfactory.core.executors import RayLayoutError
-    from spfactory.sim.device import RenderDeviceError
+def command(
+    group: typer.Typer,
+    name: str | None = None,
+    *,
+    os_error: str = "cannot read or write: {strerror}: {filename}",
+    also_user_errors: tuple[type[Exception], ...] = (),
+) -> Callable[[Callable], Callable]:
+    """`group.command(name)`, where a user error (`UserError`, and `also_user_errors`: what the modules a
+    command runs raise with a message for the user) ends the command with its message and exit code 2,
+    never a traceback, and an OSError (a folder it cannot write, a full disk, a port in use) with
+    `os_error`, formatted with the error's `strerror` and `filename` and the command's arguments."""
 
-    return (RecipeError, UnknownComponent, OutputConflict, StageCheckError, RenderDeviceError, RayLayoutError)
+    def decorator(function: Callable) -> Callable:
+        @functools.wraps(function)
+        def run(**arguments):
+            try:
+                return function(**arguments)
+            except (UserError, *also_user_errors) as error:
+                _fail(str(error))
+            except OSError as error:
+                _fail(os_error.format(strerror=error.strerror, filename=error.filename, **arguments))
+
+        return group.command(name)(run)
+
+    return decorator
 
 
-def _run(
+def _dataset_command(name: str, simulator: bool, doc: str) -> None:
+    """`render-sim` (simulator sources) and `build` (every other source): the same run of a dataset recipe."""
+
+    def run_dataset_recipe(
+        recipe: RecipeArg, set_: SetOption = None, executor: ExecutorOption = None, overwrite: OverwriteOption = False
+    ) -> None:
+        _run_dataset_recipe(recipe, set_, executor, overwrite, simulator)
+
+    run_dataset_recipe.__doc__ = doc
+    command(
+        app,
+        name,
+        os_error="cannot write the output: {strerror}: {filename} (choose another `output`, or fix its permissions)",
+    )(run_dataset_recipe)
+
+
+def _run_dataset_recipe(
     recipe_path: Path, overrides: list[str] | None, executor: str | None, overwrite: bool, simulator: bool
 ) -> None:
-    overrides = [*(overrides or []), *([f"executor.kind={executor}"] if executor else [])]
-    try:
-        recipe = load_recipe(recipe_path, overrides)
-        is_sim = lookup("source", recipe.source.kind).simulator
-        if simulator != is_sim:
-            other = "render-sim" if is_sim else "build"
-            _fail(
-                f"{recipe_path} is a {'simulator' if is_sim else 'non-simulator'} recipe: run `spfactory {other} {recipe_path}`"
-            )
-        if simulator:
-            from spfactory.sim.device import check_render_device
+    from spfactory.core.recipe import load_recipe
+    from spfactory.core.registry import lookup
+    from spfactory.core.run import run_recipe
 
-            check_render_device()
-        stats = run_recipe(recipe, overwrite=overwrite, progress=True)
-    except _user_errors() as error:
-        _fail(str(error))
-    except OSError as error:  # an output folder we cannot write, a full disk
+    overrides = [*(overrides or []), *([f"executor.kind={executor}"] if executor else [])]
+    recipe = load_recipe(recipe_path, overrides)
+    is_sim = lookup("source", recipe.source.kind).simulator
+    if simulator != is_sim:
+        other = "render-sim" if is_sim else "build"
         _fail(
-            f"cannot write the output: {error.strerror}: {error.filename} (choose another `output`, or fix its permissions)"
+            f"{recipe_path} is a {'simulator' if is_sim else 'non-simulator'} recipe: run `spfactory {other} {recipe_path}`"
         )
+    if simulator:
+        from spfactory.sim.device import check_render_device
+
+        check_render_device()
+    stats = run_recipe(recipe, overwrite=overwrite, progress=True)
     out = Path(recipe.output)
     already = " (all tasks were already complete)" if stats["tasks"]["ran"] == 0 else ""
     typer.echo(
@@ -96,34 +126,27 @@ def _run(
         )
 
 
-@app.command("render-sim")
-def render_sim(
-    recipe: RecipeArg, set_: SetOption = None, executor: ExecutorOption = None, overwrite: OverwriteOption = False
-) -> None:
-    """Render paired Semantic Placement views of simulated rooms in SAPIEN into shards.
+_dataset_command(
+    "render-sim",
+    simulator=True,
+    doc="""Render paired Semantic Placement views of simulated rooms in SAPIEN into shards.
 
-    Re-running the same recipe resumes: finished shards are kept, the rest is redone."""
-    _run(recipe, set_, executor, overwrite, simulator=True)
+    Re-running the same recipe resumes: finished shards are kept, the rest is redone.""",
+)
+_dataset_command(
+    "build",
+    simulator=False,
+    doc="""Run a dataset recipe (image sources and stages) into shards.
 
-
-@app.command()
-def build(
-    recipe: RecipeArg, set_: SetOption = None, executor: ExecutorOption = None, overwrite: OverwriteOption = False
-) -> None:
-    """Run a dataset recipe (image sources and stages) into shards.
-
-    Re-running the same recipe resumes: finished shards are kept, the rest is redone."""
-    _run(recipe, set_, executor, overwrite, simulator=False)
+    Re-running the same recipe resumes: finished shards are kept, the rest is redone.""",
+)
 
 
-@app.command()
+@command(app)
 def validate(recipe: RecipeArg, set_: SetOption = None) -> None:
     """Check a recipe (dataset, train or eval) against its schema in schemas/ and print it with all
     defaults filled in."""
-    try:
-        resolved = _load_any_recipe(recipe, set_ or [])
-    except _user_errors() as error:
-        _fail(str(error))
+    resolved = _load_any_recipe(recipe, set_ or [])
     typer.echo(json.dumps(resolved.model_dump(mode="json"), indent=2))
     typer.echo(f"{recipe}: valid", err=True)
 
@@ -131,24 +154,28 @@ def validate(recipe: RecipeArg, set_: SetOption = None) -> None:
 def _load_any_recipe(path: Path, overrides: list[str]):
     """A dataset recipe, or a train recipe (it has `steps`), an eval recipe (`methods`) or an
     embodied one (`episodes`)."""
-    from spfactory.embodied.run import load_embodied_recipe
-    from spfactory.eval.recipe import load_eval_recipe
-    from spfactory.train.recipe import load_train_recipe
-
     try:
         keys = yaml.safe_load(path.read_text()) if path.is_file() else None
     except yaml.YAMLError:
         keys = None  # load_recipe says what is wrong with the file
     if isinstance(keys, dict) and "steps" in keys:
+        from spfactory.train.recipe import load_train_recipe
+
         return load_train_recipe(path, overrides)
     if isinstance(keys, dict) and "methods" in keys:
+        from spfactory.eval.recipe import load_eval_recipe
+
         return load_eval_recipe(path, overrides)
     if isinstance(keys, dict) and "episodes" in keys:
+        from spfactory.embodied.run import load_embodied_recipe
+
         return load_embodied_recipe(path, overrides)
+    from spfactory.core.recipe import load_recipe
+
     return load_recipe(path, overrides)
 
 
-@app.command()
+@command(app)
 def schema(
     folder: Annotated[Path, typer.Option(help="where to write the schemas")] = Path("schemas"),
 ) -> None:
@@ -159,7 +186,9 @@ def schema(
         typer.echo(f"wrote {path}")
 
 
-@app.command()
+@command(
+    app, os_error="cannot write the gallery: {strerror}: {filename}", also_user_errors=(FileNotFoundError, ValueError)
+)
 def show(
     output: Annotated[Path, typer.Argument(help="a run's output folder (the recipe's `output`)", show_default=False)],
     split: Annotated[str | None, typer.Option(help="only this split (train, val); default all")] = None,
@@ -169,16 +198,11 @@ def show(
     """Make a gallery of samples with their target and receptacle masks overlaid (PNG + HTML)."""
     from spfactory.show import make_gallery
 
-    try:
-        sheet, page = make_gallery(output, split=split, count=count, seed=seed)
-    except (FileNotFoundError, ValueError) as error:  # ValueError: a sample it cannot read, and why
-        _fail(str(error))
-    except OSError as error:
-        _fail(f"cannot write the gallery: {error.strerror}: {error.filename}")
+    sheet, page = make_gallery(output, split=split, count=count, seed=seed)
     typer.echo(f"contact sheet: {sheet}\nHTML gallery:  {page}")
 
 
-@app.command("export-coco")
+@command(app, "export-coco", also_user_errors=(FileNotFoundError, ValueError))
 def export_coco_command(
     output: Annotated[Path, typer.Argument(help="a run's output folder, e.g. out/sim-demo", show_default=False)],
     destination: Annotated[Path, typer.Argument(help="the COCO folder to write", show_default=False)],
@@ -188,14 +212,11 @@ def export_coco_command(
     with the true empty scenes in empty/ (render-sim runs): the input of recipes/demo-build.yaml."""
     from spfactory.export import export_coco
 
-    try:
-        path = export_coco(output, destination, split=split)
-    except (FileNotFoundError, ValueError) as error:
-        _fail(str(error))
+    path = export_coco(output, destination, split=split)
     typer.echo(f"wrote {path}")
 
 
-@app.command()
+@command(app, also_user_errors=(FileNotFoundError,))
 def audit(
     recipe: RecipeArg,
     set_: SetOption = None,
@@ -207,40 +228,24 @@ def audit(
 
     The recipe's source must be `coco`, reading a folder written by `spfactory export-coco`."""
     from spfactory.audit import run_audit
+    from spfactory.core.recipe import load_recipe
 
-    try:
-        resolved = load_recipe(recipe, set_ or [])
-        results = run_audit(resolved, report, limit=limit)
-    except (*_user_errors(), FileNotFoundError) as error:
-        _fail(str(error))
+    results = run_audit(load_recipe(recipe, set_ or []), report, limit=limit)
     typer.echo((report / "audit.md").read_text())
     typer.echo(f"report: {report / 'audit.md'} ({results['images']} images; examples: {report / 'examples.png'})")
 
 
-def _model_errors():
-    """The errors of train, eval and predict a user can fix (a recipe, a path, a checkpoint)."""
-    from spfactory.eval import EvalError
-    from spfactory.model import ModelError
-    from spfactory.train import TrainError
-
-    return (*_user_errors(), TrainError, EvalError, ModelError)
-
-
-@app.command("train")
+@command(app, "train")
 def train_command(recipe: RecipeArg, set_: SetOption = None, overwrite: OverwriteOption = False) -> None:
     """Train CLIP-UNet on shards with a train recipe (e.g. recipes/train-sim-demo.yaml).
 
     Re-running resumes from the latest checkpoint. Several GPUs:
     torchrun --nproc_per_node N -m spfactory train RECIPE"""
-    from spfactory.train import load_train_recipe, train
+    from spfactory.train.recipe import load_train_recipe
+    from spfactory.train.trainer import train
 
-    try:
-        resolved = load_train_recipe(recipe, set_ or [])
-        summary = train(resolved, overwrite=overwrite)
-    except _model_errors() as error:
-        _fail(str(error))
-    except OSError as error:
-        _fail(f"cannot read or write: {error.strerror}: {error.filename}")
+    resolved = load_train_recipe(recipe, set_ or [])
+    summary = train(resolved, overwrite=overwrite)
     if summary["rank"] != 0:  # under torchrun, rank 0 reports
         return
     out = Path(resolved.output)
@@ -266,45 +271,35 @@ MethodOption = Annotated[
 ]
 
 
-@app.command("eval")
+@command(app, "eval")
 def eval_command(recipe: RecipeArg, set_: SetOption = None, method: MethodOption = None) -> None:
     """Score SP methods (CLIP-UNet checkpoints, Prior+Detector, VLM boxes, trivial baselines) on shards
     with the paper's metrics (TrP, RSP, RSR, + IoU, Dice, precision, recall): report.md, report.json,
     examples.png in the recipe's output (e.g. recipes/eval-sim.yaml)."""
     from spfactory.eval import evaluate, load_eval_recipe
 
-    try:
-        resolved = load_eval_recipe(recipe, set_ or [], methods=method)
-        evaluate(resolved)
-    except _model_errors() as error:
-        _fail(str(error))
-    except OSError as error:
-        _fail(f"cannot read or write: {error.strerror}: {error.filename}")
+    resolved = load_eval_recipe(recipe, set_ or [], methods=method)
+    evaluate(resolved)
     out = Path(resolved.output)
     typer.echo((out / "report.md").read_text())
     typer.echo(f"report: {out / 'report.md'} (JSON: {out / 'report.json'}; examples: {out / 'examples.png'})")
 
 
-@app.command("eval-embodied")
+@command(app, "eval-embodied")
 def eval_embodied_command(recipe: RecipeArg, set_: SetOption = None) -> None:
     """Run a Stretch robot in SAPIEN through place episodes (explore, navigate to the SP map's largest
     region, place): success rate, failure breakdown and videos (MP4, GIF) in the recipe's output
     (e.g. recipes/embodied-demo.yaml)."""
     from spfactory.embodied.run import evaluate_embodied, load_embodied_recipe
 
-    try:
-        resolved = load_embodied_recipe(recipe, set_ or [])
-        evaluate_embodied(resolved)
-    except _user_errors() as error:
-        _fail(str(error))
-    except OSError as error:
-        _fail(f"cannot read or write: {error.strerror}: {error.filename}")
+    resolved = load_embodied_recipe(recipe, set_ or [])
+    evaluate_embodied(resolved)
     out = Path(resolved.output)
     typer.echo((out / "report.md").read_text())
     typer.echo(f"report: {out / 'report.md'} (JSON: {out / 'report.json'})")
 
 
-@app.command()
+@command(app)
 def predict(
     checkpoint: Annotated[Path, typer.Argument(help="a model folder written by spfactory train", show_default=False)],
     images: Annotated[list[Path], typer.Argument(help="image files or folders of them", show_default=False)],
@@ -322,10 +317,7 @@ def predict(
         _fail(f"--device must be auto, cpu or cuda, got {device!r}")
     if not 0 < threshold < 1:
         _fail(f"--threshold must be between 0 and 1 (exclusive), got {threshold}")
-    try:
-        results = predict_images(checkpoint, images, category, out, threshold=threshold, device=device)
-    except _model_errors() as error:
-        _fail(str(error))
+    results = predict_images(checkpoint, images, category, out, threshold=threshold, device=device)
     failed = [r for r in results if r.error]
     for r in results:
         if r.error:
@@ -349,7 +341,7 @@ app.add_typer(study_app, name="study")
 StudyArg = Annotated[Path, typer.Argument(help="a study folder made by `spfactory study create`", show_default=False)]
 
 
-@study_app.command("create")
+@command(study_app, "create")
 def study_create(
     evals: Annotated[
         list[Path],
@@ -369,24 +361,18 @@ def study_create(
 ) -> None:
     """Make a study: images from the evals' saved predictions, each method's mask as an overlay, assignments
     of --per-annotator images (overlays in random order, methods unnamed), one secret link each."""
-    from spfactory.study import StudyError
     from spfactory.study.create import create_study
 
-    try:
-        study = create_study(
-            evals,
-            out,
-            images=images,
-            per_annotator=per_annotator,
-            ratings=ratings,
-            methods=method,
-            seed=seed,
-            overwrite=overwrite,
-        )
-    except StudyError as error:
-        _fail(str(error))
-    except OSError as error:
-        _fail(f"cannot read or write: {error.strerror}: {error.filename}")
+    study = create_study(
+        evals,
+        out,
+        images=images,
+        per_annotator=per_annotator,
+        ratings=ratings,
+        methods=method,
+        seed=seed,
+        overwrite=overwrite,
+    )
     typer.echo(
         f"{study.folder}: {len(study.items)} images, {len(study.methods)} methods ({', '.join(study.methods)}), "
         f"{len(study.assignments)} assignments of {per_annotator} images (every image in at least {ratings})\n"
@@ -394,7 +380,11 @@ def study_create(
     )
 
 
-@study_app.command("serve")
+@command(
+    study_app,
+    "serve",
+    os_error="cannot listen on {host}:{port}: {strerror} (pass another --port, or stop what uses it)",
+)
 def study_serve(
     study: StudyArg,
     host: Annotated[str, typer.Option(help="address to listen on; 0.0.0.0 lets other machines reach it")] = "127.0.0.1",
@@ -407,17 +397,12 @@ def study_serve(
     (SQLite), so stopping or killing the server loses nothing."""
     import signal
 
-    from spfactory.study import StudyError, load_study
+    from spfactory.study import load_study
     from spfactory.study.server import make_study_server, write_links
     from spfactory.study.store import Store
 
-    try:
-        loaded = load_study(study)
-        server, url = make_study_server(study, host, port, base_url)
-    except StudyError as error:
-        _fail(str(error))
-    except OSError as error:
-        _fail(f"cannot listen on {host}:{port}: {error.strerror} (pass another --port, or stop what uses it)")
+    loaded = load_study(study)
+    server, url = make_study_server(study, host, port, base_url)
     links = write_links(loaded, url)
     if host not in ("127.0.0.1", "localhost", "::1"):
         typer.echo(f"note: listening on {host}: anyone who can reach it and has a link can answer; there is no TLS")
@@ -433,7 +418,7 @@ def _interrupt(*_) -> None:
     raise KeyboardInterrupt
 
 
-@study_app.command("export")
+@command(study_app, "export", os_error="cannot write: {strerror}: {filename}")
 def study_export(
     study: StudyArg,
     out: Annotated[Path | None, typer.Option(help="file to write (default: print)")] = None,
@@ -441,23 +426,18 @@ def study_export(
 ) -> None:
     """Every saved ranking: assignment, image key and category, ranking (method labels, best first), the
     order the overlays were shown in, seconds taken, time."""
-    from spfactory.study import StudyError, load_study
+    from spfactory.study import load_study
     from spfactory.study.export import to_csv, to_json
 
     if format_ not in ("json", "csv"):
         _fail(f"--format must be json or csv, got {format_!r}")
-    try:
-        text = (to_json if format_ == "json" else to_csv)(load_study(study))
-        if out is not None:
-            out.write_text(text)
-    except StudyError as error:
-        _fail(str(error))
-    except OSError as error:
-        _fail(f"cannot write: {error.strerror}: {error.filename}")
+    text = (to_json if format_ == "json" else to_csv)(load_study(study))
+    if out is not None:
+        out.write_text(text)
     typer.echo(text if out is None else f"wrote {out}", nl=out is not None)
 
 
-@study_app.command("report")
+@command(study_app, "report")
 def study_report(
     study: StudyArg,
     out: Annotated[Path | None, typer.Option(help="report folder (default: STUDY/report)")] = None,
@@ -466,15 +446,9 @@ def study_report(
 ) -> None:
     """HP per method (% ranked best) with bootstrap confidence intervals over annotators, mean rank,
     Kendall's W agreement: report.md, report.json, hp.png."""
-    from spfactory.study import StudyError
     from spfactory.study.report import write_report
 
-    try:
-        write_report(study, out, bootstrap=bootstrap, seed=seed)
-    except StudyError as error:
-        _fail(str(error))
-    except OSError as error:
-        _fail(f"cannot read or write: {error.strerror}: {error.filename}")
+    write_report(study, out, bootstrap=bootstrap, seed=seed)
     folder = out or study / "report"
     typer.echo((folder / "report.md").read_text())
     typer.echo(f"report: {folder / 'report.md'} (JSON: {folder / 'report.json'}; plot: {folder / 'hp.png'})")

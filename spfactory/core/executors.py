@@ -22,6 +22,7 @@ from tqdm import tqdm
 
 from spfactory.core.components import Stage, Task
 from spfactory.core.engine import Pipeline, recipe_from_json, run_task
+from spfactory.core.errors import UserError
 from spfactory.core.output import TaskResult
 from spfactory.core.recipe import recipe_hash
 from spfactory.core.sample import Reject
@@ -265,7 +266,7 @@ def _check_fits(ray, needed: dict[str, float], pipeline: Pipeline, model_actors:
         )
 
 
-class RayLayoutError(RuntimeError):
+class RayLayoutError(UserError, RuntimeError):
     """The Ray cluster cannot hold the runners and model actors a recipe asks for."""
 
 

@@ -16,11 +16,12 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError, create_model
 
 from spfactory.core import registry
+from spfactory.core.errors import UserError
 
 M = TypeVar("M", bound=BaseModel)
 
 
-class RecipeError(ValueError):
+class RecipeError(UserError, ValueError):
     """A recipe that cannot be run; the message says where and what to change."""
 
 
@@ -52,7 +53,7 @@ class ExecutorConfig(Params):
     )
 
 
-def _component_union(kind: str, key: str):
+def component_union(kind: str, key: str):
     """A tagged union of the parameter models of every registered `kind`, keyed by `key`."""
     members = []
     for tag_name, cls in registry.components(kind).items():
@@ -88,8 +89,8 @@ def recipe_model() -> type[BaseModel]:
         shards=(ShardLimits, ShardLimits()),
         executor=(ExecutorConfig, ExecutorConfig()),
         categories=(list[str], Field(min_length=1, description="object categories to produce")),
-        source=(_component_union("source", "kind"), Field(description="where items come from")),
-        stages=(list[_component_union("stage", "stage")], Field(description="steps applied in order")),
+        source=(component_union("source", "kind"), Field(description="where items come from")),
+        stages=(list[component_union("stage", "stage")], Field(description="steps applied in order")),
     )
 
 

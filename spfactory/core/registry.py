@@ -14,6 +14,8 @@ from __future__ import annotations
 from importlib.metadata import entry_points
 from typing import TypeVar
 
+from spfactory.core.errors import UserError
+
 T = TypeVar("T", bound=type)
 
 KINDS = ("source", "stage", "detector", "segmenter", "inpainter", "method", "metric", "predictor")
@@ -21,7 +23,7 @@ _registry: dict[str, dict[str, type]] = {kind: {} for kind in KINDS}
 _loaded = False
 
 
-class UnknownComponent(LookupError):
+class UnknownComponent(UserError, LookupError):
     """A recipe named a stage, backend or source that is not registered."""
 
 

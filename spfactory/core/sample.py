@@ -21,6 +21,8 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from spfactory.core.errors import UserError
+
 SCHEMA_VERSION = 1  # of the sample format; readers refuse samples of another (newer) version
 
 
@@ -127,7 +129,7 @@ class Reject:
     stage: str = ""
 
 
-class SampleFormatError(ValueError):
+class SampleFormatError(UserError, ValueError):
     """A sample in a format version this spfactory does not read."""
 
 

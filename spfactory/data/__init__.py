@@ -13,8 +13,9 @@ A sample of a newer format version (`schema_version`) raises `SampleFormatError`
 Shards are split explicitly: first across ranks (distributed training), then across DataLoader
 workers, after a seeded shuffle of the shard list that changes with `set_epoch`."""
 
+from spfactory.core.lazy import lazy_attributes
 from spfactory.core.sample import SampleFormatError
-from spfactory.data.dataset import SPDataset, collate, shard_paths
-from spfactory.data.decode import decode_sample
 
-__all__ = ["SPDataset", "SampleFormatError", "collate", "decode_sample", "shard_paths"]
+_HOMES = {"SPDataset": "dataset", "collate": "dataset", "decode_sample": "decode", "shard_paths": "dataset"}
+__all__ = ["SampleFormatError", *_HOMES]
+__getattr__ = lazy_attributes(__name__, _HOMES)

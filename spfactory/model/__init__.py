@@ -7,17 +7,16 @@ save_pretrained(model, "out/my-model")
 model = from_pretrained("out/my-model")
 """
 
-from spfactory.model.checkpoint import from_pretrained, save_pretrained
-from spfactory.model.clip_unet import CLIPUNet
-from spfactory.model.config import ImageEncoderConfig, ModelConfig, TextEncoderConfig
-from spfactory.model.pretrained import ModelError
+from spfactory.core.lazy import lazy_attributes
 
-__all__ = [
-    "CLIPUNet",
-    "ImageEncoderConfig",
-    "ModelConfig",
-    "ModelError",
-    "TextEncoderConfig",
-    "from_pretrained",
-    "save_pretrained",
-]
+_HOMES = {
+    "CLIPUNet": "clip_unet",
+    "ImageEncoderConfig": "config",
+    "ModelConfig": "config",
+    "ModelError": "pretrained",
+    "TextEncoderConfig": "config",
+    "from_pretrained": "checkpoint",
+    "save_pretrained": "checkpoint",
+}
+__all__ = list(_HOMES)
+__getattr__ = lazy_attributes(__name__, _HOMES)

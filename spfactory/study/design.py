@@ -17,12 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
+from spfactory.core.errors import UserError
+
 DESIGN = "study.json"
 ANSWERS = "answers.sqlite"
 LETTERS = string.ascii_uppercase  # overlays are shown as A, B, C, ...: one key each
 
 
-class StudyError(ValueError):
+class StudyError(UserError, ValueError):
     """A study that cannot be made, served or reported; the message says what to change."""
 
 

@@ -4,7 +4,14 @@ from spfactory.train import load_train_recipe, train
 summary = train(load_train_recipe("recipes/train-sim-demo.yaml"))
 """
 
-from spfactory.train.recipe import TrainRecipe, load_train_recipe
-from spfactory.train.trainer import Trainer, TrainError, train
+from spfactory.core.lazy import lazy_attributes
 
-__all__ = ["TrainError", "TrainRecipe", "Trainer", "load_train_recipe", "train"]
+_HOMES = {
+    "TrainError": "trainer",
+    "TrainRecipe": "recipe",
+    "Trainer": "trainer",
+    "load_train_recipe": "recipe",
+    "train": "trainer",
+}
+__all__ = list(_HOMES)
+__getattr__ = lazy_attributes(__name__, _HOMES)

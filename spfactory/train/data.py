@@ -20,7 +20,8 @@ import webdataset as wds
 
 from spfactory.data import SPDataset, decode_sample
 from spfactory.data.targets import TARGET_KINDS, UNLABELLED, receptacle_classes, target_of
-from spfactory.train.augment import AugmentConfig, augment, resize_mask
+from spfactory.train.augment import augment, resize_mask
+from spfactory.train.recipe import AugmentConfig
 
 # files a training step never reads: not decoded (receptacles.png is read when the receptacle head is trained)
 TRAIN_UNUSED = ("orig.jpg", "depth.png", "receptacles.png", "surface.png", "reachable.png")

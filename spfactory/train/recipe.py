@@ -10,9 +10,63 @@ from pydantic import Field, model_validator
 from spfactory.core.recipe import Params, read_recipe_yaml, validate_model
 from spfactory.data.targets import TargetKind
 from spfactory.model.config import ModelConfig
-from spfactory.train.augment import AugmentConfig
 
 Device = Literal["auto", "cpu", "cuda"]
+
+
+class AffineConfig(Params):
+    p: float = Field(0.5, ge=0, le=1, description="probability of a random affine transform")
+    degrees: float = Field(10.0, ge=0, le=180, description="rotation drawn from [-degrees, degrees]")
+    translate: float = Field(0.1, ge=0, le=1, description="shift drawn from [-translate, translate] x the image size")
+    scale: list[float] = Field([0.9, 1.1], min_length=2, max_length=2, description="zoom drawn from [min, max]")
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if not 0 < self.scale[0] <= self.scale[1]:
+            raise ValueError(f"scale must be [min, max] with 0 < min <= max, got {self.scale}")
+        return self
+
+
+class CropConfig(Params):
+    p: float = Field(0.0, ge=0, le=1, description="probability of a random crop, resized back to the full size")
+    scale: list[float] = Field(
+        [0.4, 1.0], min_length=2, max_length=2, description="the crop's side, a share of the image's, from [min, max]"
+    )
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if not 0 < self.scale[0] <= self.scale[1] <= 1:
+            raise ValueError(f"scale must be [min, max] with 0 < min <= max <= 1, got {self.scale}")
+        return self
+
+
+class BlurConfig(Params):
+    p: float = Field(0.2, ge=0, le=1, description="probability of a Gaussian blur")
+    sigma: list[float] = Field(
+        [0.1, 1.5], min_length=2, max_length=2, description="blur sigma drawn from [min, max], px"
+    )
+
+
+class NoiseConfig(Params):
+    p: float = Field(0.2, ge=0, le=1, description="probability of Gaussian pixel noise")
+    std: float = Field(0.03, ge=0, le=1, description="noise standard deviation (fraction of 255)")
+
+
+class JitterConfig(Params):
+    p: float = Field(0.8, ge=0, le=1, description="probability of colour jitter")
+    brightness: float = Field(0.2, ge=0, le=1, description="brightness factor drawn from 1 +- this")
+    contrast: float = Field(0.2, ge=0, le=1, description="contrast factor drawn from 1 +- this")
+    saturation: float = Field(0.2, ge=0, le=1, description="saturation factor drawn from 1 +- this")
+    hue: float = Field(0.02, ge=0, le=0.5, description="hue shift drawn from +- this (fraction of the colour circle)")
+
+
+class AugmentConfig(Params):
+    crop: CropConfig = CropConfig()
+    hflip: float = Field(0.5, ge=0, le=1, description="probability of a horizontal flip")
+    affine: AffineConfig = AffineConfig()
+    blur: BlurConfig = BlurConfig()
+    noise: NoiseConfig = NoiseConfig()
+    jitter: JitterConfig = JitterConfig()
 
 
 class DataConfig(Params):

@@ -28,6 +28,7 @@ from pathlib import Path
 import torch
 import torch.distributed as dist
 
+from spfactory.core.errors import UserError
 from spfactory.data import SPDataset
 from spfactory.model import CLIPUNet, save_pretrained
 from spfactory.model.checkpoint import load_weights
@@ -38,7 +39,7 @@ from spfactory.train.recipe import TrainRecipe
 STATE = "trainer_state.pt"
 
 
-class TrainError(RuntimeError):
+class TrainError(UserError, RuntimeError):
     """A training run that cannot start or go on; the message says what to change."""
 
 

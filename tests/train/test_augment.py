@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from spfactory.train.augment import AugmentConfig, affine_matrix, augment, colour_jitter
+from spfactory.train.augment import affine_matrix, augment, colour_jitter
+from spfactory.train.recipe import AugmentConfig
 
 OFF = {"hflip": 0.0, "affine": {"p": 0.0}, "blur": {"p": 0.0}, "noise": {"p": 0.0}, "jitter": {"p": 0.0}}
 

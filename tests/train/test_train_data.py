@@ -62,7 +62,7 @@ def test_train_tensors_are_resized_uint8_with_nearest_neighbour_masks(tmp_path):
 
 
 def test_augmentations_repeat_with_the_seed_and_epoch(tmp_path):
-    from spfactory.train.augment import AugmentConfig
+    from spfactory.train.recipe import AugmentConfig
 
     run = write_run(tmp_path / "run", [good(i) for i in range(6)])
 
@@ -105,7 +105,7 @@ def test_the_recipe_chooses_the_target_and_out_of_view_frames_learn_the_valid_su
 
 def test_the_receptacle_map_names_what_each_pixel_shows_and_survives_augmentation():
     from spfactory.data.targets import RECEPTACLE_CLASSES, UNLABELLED, receptacle_classes
-    from spfactory.train.augment import AugmentConfig
+    from spfactory.train.recipe import AugmentConfig
 
     ids = np.zeros(SHAPE, np.uint16)
     ids[20:, :] = 9  # the floor (render-sim gives it the id after the receptacles')
