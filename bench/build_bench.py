@@ -19,7 +19,7 @@ from spfactory.core.run import run_recipe
 from spfactory.export import export_coco
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the tests' tiny model builders
-from tests.build.tiny_models import build_owlv2, build_sam, random_model_stages  # noqa: E402
+from tests.photos.tiny_models import build_owlv2, build_sam, random_model_stages  # noqa: E402
 
 CATEGORIES = ["vase", "book", "laptop"]
 TINY_IMAGES = 60

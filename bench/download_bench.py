@@ -35,7 +35,7 @@ FAULTS = ("missing", "html", "truncated", "empty", "refused")
 
 OURS = """
 import json, sys
-import spfactory.build.download, spfactory.build.sources
+import spfactory.photos.download, spfactory.photos.sources
 from spfactory.core.run import run_recipe
 from spfactory.core.recipe import validate_recipe
 print(json.dumps(run_recipe(validate_recipe(json.load(open(sys.argv[1]))), progress=False)))

@@ -24,13 +24,13 @@ import cv2
 import numpy as np
 from skimage.metrics import structural_similarity
 
-from spfactory.build.boxes import iou
 from spfactory.core.engine import Pipeline
 from spfactory.core.masks import decode_rle
 from spfactory.core.paths import inside
 from spfactory.core.recipe import RecipeError
 from spfactory.core.sample import Reject, Sample
 from spfactory.show import overlay_target
+from spfactory.vision.boxes import iou
 
 MATCH_IOU = 0.5
 EXAMPLE_STRIDE = 7  # examples from every 7th inpainted sample: neighbours are views of one object

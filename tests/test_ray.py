@@ -34,7 +34,7 @@ def test_ray_executor_writes_the_same_shards_as_the_local_one(local_ray, synthet
 def test_model_stages_run_in_actor_pools_and_write_what_the_local_executor_writes(local_ray, synthetic_run, tmp_path):
     from spfactory.core.recipe import validate_recipe
     from spfactory.export import export_coco
-    from tests.build.tiny_models import build_owlv2, build_sam, random_model_stages
+    from tests.photos.tiny_models import build_owlv2, build_sam, random_model_stages
 
     coco = export_coco(synthetic_run, tmp_path / "coco")
     owl, sam = build_owlv2(tmp_path / "owlv2"), build_sam(tmp_path / "sam")

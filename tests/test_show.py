@@ -5,7 +5,7 @@ from typer.testing import CliRunner
 from spfactory.cli import app
 from spfactory.data import SPDataset
 from spfactory.show import TARGET_COLOUR, TILE_HEIGHT, make_gallery, overlay_target, pick_samples
-from tests.build.conftest import BLUE, RED, encode, halves, near, run_build
+from tests.photos.conftest import BLUE, RED, encode, halves, near, run_build
 
 
 def test_gallery_writes_a_sheet_tiles_and_a_page(synthetic_run):

@@ -21,7 +21,7 @@ from spfactory.core.paths import inside, safe_name
 from spfactory.data import SPDataset
 from spfactory.export import export_coco
 from spfactory.show import make_gallery
-from tests.build.conftest import encode, run_build
+from tests.photos.conftest import encode, run_build
 
 PROVENANCE = {"recipe": "theirs", "recipe_hash": "0", "spfactory_version": "0", "stages": []}
 

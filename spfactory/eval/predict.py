@@ -9,10 +9,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from spfactory.build.images import ImageError, decode_image
 from spfactory.core.paths import safe_name
 from spfactory.eval.methods import ClipUNet, ClipUNetParams
 from spfactory.eval.report import PREDICTION_COLOUR, overlay
+from spfactory.vision.images import ImageError, decode_image
 
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".webp", ".bmp", ".tif", ".tiff"}
 

@@ -6,7 +6,7 @@ import contextlib
 from pathlib import Path
 from typing import Any
 
-from spfactory.build.models import looks_like_a_path
+from spfactory.vision.hub import looks_like_a_path
 
 
 class ModelError(ValueError):

@@ -205,7 +205,7 @@ def test_method_selection_and_recipe_errors(tmp_path):
 
 
 def test_prior_detector_with_a_real_detector_backend(tmp_path):
-    from tests.build.tiny_models import build_owlv2
+    from tests.photos.tiny_models import build_owlv2
 
     model = build_owlv2(tmp_path / "owlv2")
     vase = sample("vase", VASE_ON_TABLE)

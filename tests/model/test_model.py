@@ -10,7 +10,7 @@ import torch
 
 from spfactory.model import CLIPUNet, ModelConfig, ModelError, from_pretrained, save_pretrained
 from spfactory.model.checkpoint import load_weights
-from tests.build.tiny_models import clip_tokenizer
+from tests.photos.tiny_models import clip_tokenizer
 
 LEARNED = {"kind": "learned", "categories": ["vase", "book", "laptop"], "dim": 8}
 SMALL = {"kind": "small", "channels": [8, 8, 16, 16]}

@@ -7,15 +7,7 @@ import pytest
 import torch
 from transformers import SamProcessor
 
-import spfactory.build.detect  # noqa: F401  (registers the detect stages)
-from spfactory.build.segment import (
-    SamSegmenter,
-    best_masks,
-    dilate,
-    finish,
-    ground_truth_mask,
-    sam_prompts,
-)
+import spfactory.photos.detect  # noqa: F401  (registers the detect stages)
 from spfactory.core import recipe as recipe_module
 from spfactory.core import registry
 from spfactory.core.components import Source, StageCheckError, Task
@@ -23,7 +15,9 @@ from spfactory.core.masks import decode_rle, encode_rle
 from spfactory.core.recipe import validate_recipe
 from spfactory.core.run import run_recipe
 from spfactory.core.sample import Reject
-from tests.build.tiny_models import build_owlv2, build_sam, recipe_stages, source_sample
+from spfactory.photos.segment import dilate, finish, ground_truth_mask
+from spfactory.vision.segmenters import SamSegmenter, best_masks, sam_prompts
+from tests.photos.tiny_models import build_owlv2, build_sam, recipe_stages, source_sample
 
 TASK = Task("train-000000", "train", [])
 

@@ -1,4 +1,5 @@
-"""The models behind the `inpaint` stage: OpenCV (no weights), LaMa (TorchScript) and Stable Diffusion.
+"""Inpainters, the models behind the `inpaint` stage: OpenCV (no weights), LaMa (TorchScript) and
+Stable Diffusion, registered as `inpainter`s by their recipe name (opencv, lama, sd).
 
 Each backend fills holes in one image: `inpaint(image, masks, seeds)` takes an RGB uint8 HxWx3
 image and boolean HxW hole masks and returns, per mask, the filled image (the model's raw
@@ -10,39 +11,40 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, Protocol
+from typing import ClassVar, Literal
 
-import cv2
 import numpy as np
 from pydantic import Field
 
-from spfactory.build.models import Device, check_device, looks_like_a_path, resolve_device, uses_gpu
 from spfactory.core.components import StageCheckError
 from spfactory.core.recipe import Params
+from spfactory.core.registry import register
+from spfactory.vision.devices import Device, check_device, resolve_device, uses_gpu
+from spfactory.vision.hub import looks_like_a_path
 
 LAMA_MULTIPLE = 8  # big-lama downsamples 3 times: its input sides must divide by 8
 SD_MULTIPLE = 8  # the Stable Diffusion VAE works on 8x8 pixel blocks
 
 
-class OpenCVOptions(Params):
+class OpenCVParams(Params):
     method: Literal["telea", "ns"] = Field(
         "telea", description="cv2.inpaint algorithm: telea (fast marching) or ns (Navier-Stokes)"
     )
     radius: float = Field(5.0, gt=0, le=100, description="neighbourhood radius around each hole pixel, pixels")
 
 
-class ModelOptions(Params):
+class ModelParams(Params):
     device: Device = Field("auto", description="cpu or cuda; auto: the GPU when torch sees one here, else the CPU")
     batch_size: int = Field(1, ge=1, le=64, description="masks of one image filled in one forward pass")
 
 
-class LamaOptions(ModelOptions):
+class LamaParams(ModelParams):
     model: str = Field(
         description="path to big-lama.pt, the TorchScript export of LaMa big-lama (as used by lama-cleaner)"
     )
 
 
-class SDOptions(ModelOptions):
+class SDParams(ModelParams):
     model: str = Field(
         description="a diffusers inpainting pipeline: a local folder, or a hub id such as "
         "stabilityai/stable-diffusion-2-inpainting"
@@ -67,52 +69,55 @@ class Failed:
     reason: str
 
 
-class Inpainter(Protocol):
-    needs_gpu: bool  # whether executors must place it on a GPU worker
+class Inpainter:
+    """One backend, configured by its `Params` (or a model derived from them, such as a stage's)."""
 
-    def check(self) -> None: ...
+    name: ClassVar[str]  # the recipe's backend name
+    Params: ClassVar[type[Params]]
+    loads_model: ClassVar[bool] = True  # whether setup() loads weights (the ray executor pools such stages)
 
-    def load(self) -> None: ...
+    def __init__(self, params: Params):
+        self.params = params
 
-    def inpaint(self, image: np.ndarray, masks: list[np.ndarray], seeds: list[int]) -> list[np.ndarray | Failed]: ...
-
-
-def inpainter_for(options: Params) -> Inpainter:
-    """The backend configured by `options` (a backend's options model, or a subclass of one)."""
-    for kind, cls in ((OpenCVOptions, OpenCVInpainter), (LamaOptions, LamaInpainter), (SDOptions, SDInpainter)):
-        if isinstance(options, kind):
-            return cls(options)
-    raise TypeError(f"no inpainting backend takes options of type {type(options).__name__}")
-
-
-class OpenCVInpainter:
-    needs_gpu = False
-
-    def __init__(self, options: OpenCVOptions):
-        self.options = options
+    @property
+    def needs_gpu(self) -> bool:
+        """Whether executors must place it on a GPU worker."""
+        return uses_gpu(self.params.device)
 
     def check(self) -> None:
-        pass
+        """Cheap checks before any task (the model file exists, the device is there)."""
 
     def load(self) -> None:
-        pass
+        """Load the model, once per worker."""
 
     def inpaint(self, image: np.ndarray, masks: list[np.ndarray], seeds: list[int]) -> list[np.ndarray | Failed]:
-        flag = cv2.INPAINT_TELEA if self.options.method == "telea" else cv2.INPAINT_NS
-        return [cv2.inpaint(image, mask.astype(np.uint8), self.options.radius, flag) for mask in masks]
+        raise NotImplementedError
 
 
-class LamaInpainter:
+@register("inpainter")
+class OpenCVInpainter(Inpainter):
+    name = "opencv"
+    Params = OpenCVParams
+    loads_model = False
+    needs_gpu = False
+
+    def inpaint(self, image: np.ndarray, masks: list[np.ndarray], seeds: list[int]) -> list[np.ndarray | Failed]:
+        import cv2
+
+        flag = cv2.INPAINT_TELEA if self.params.method == "telea" else cv2.INPAINT_NS
+        return [cv2.inpaint(image, mask.astype(np.uint8), self.params.radius, flag) for mask in masks]
+
+
+@register("inpainter")
+class LamaInpainter(Inpainter):
     """big-lama.pt: forward(image Bx3xHxW in [0, 1], mask Bx1xHxW with 1 = hole) -> Bx3xHxW in [0, 1]."""
 
-    def __init__(self, options: LamaOptions):
-        self.options = options
-        self.needs_gpu = uses_gpu(options.device)
-        self.model = None
+    name = "lama"
+    Params = LamaParams
 
     def check(self) -> None:
-        check_device(self.options.device, "stage inpaint (lama)")
-        path = Path(self.options.model).expanduser()
+        check_device(self.params.device, "stage inpaint (lama)")
+        path = Path(self.params.model).expanduser()
         if not path.is_file():
             raise StageCheckError(
                 f"stage inpaint (lama): no model file at {str(path)!r}. Pass model: /path/to/big-lama.pt, "
@@ -122,8 +127,8 @@ class LamaInpainter:
     def load(self) -> None:
         import torch
 
-        self.device = resolve_device(self.options.device)
-        self.model = torch.jit.load(str(Path(self.options.model).expanduser()), map_location=self.device).eval()
+        self.device = resolve_device(self.params.device)
+        self.model = torch.jit.load(str(Path(self.params.model).expanduser()), map_location=self.device).eval()
 
     def inpaint(self, image: np.ndarray, masks: list[np.ndarray], seeds: list[int]) -> list[np.ndarray | Failed]:
         import torch
@@ -131,7 +136,7 @@ class LamaInpainter:
         height, width = image.shape[:2]
         padded = torch.from_numpy(pad_to_multiple(image, LAMA_MULTIPLE)).permute(2, 0, 1).float().div(255)
         filled = []
-        for chunk in _chunks(masks, self.options.batch_size):
+        for chunk in _chunks(masks, self.params.batch_size):
             holes = np.stack([pad_to_multiple(mask, LAMA_MULTIPLE) for mask in chunk])
             images = padded[None].repeat(len(chunk), 1, 1, 1).to(self.device)
             holes = torch.from_numpy(holes)[:, None].float().to(self.device)
@@ -141,18 +146,17 @@ class LamaInpainter:
         return filled
 
 
-class SDInpainter:
+@register("inpainter")
+class SDInpainter(Inpainter):
     """A diffusers inpainting pipeline (Stable Diffusion 1.x/2.x inpainting, or whatever
     AutoPipelineForInpainting makes of the folder). Each mask gets its own seeded noise."""
 
-    def __init__(self, options: SDOptions):
-        self.options = options
-        self.needs_gpu = uses_gpu(options.device)
-        self.pipeline = None
+    name = "sd"
+    Params = SDParams
 
     def check(self) -> None:
-        check_device(self.options.device, "stage inpaint (sd)")
-        model = self.options.model
+        check_device(self.params.device, "stage inpaint (sd)")
+        model = self.params.model
         path = Path(model).expanduser()
         if path.exists():
             if not (path / "model_index.json").is_file():
@@ -180,9 +184,9 @@ class SDInpainter:
         import torch
         from diffusers import AutoPipelineForInpainting
 
-        device = resolve_device(self.options.device)
-        dtype = torch.float16 if self.options.fp16 and device.startswith("cuda") else torch.float32
-        model = self.options.model
+        device = resolve_device(self.params.device)
+        dtype = torch.float16 if self.params.fp16 and device.startswith("cuda") else torch.float32
+        model = self.params.model
         local = Path(model).expanduser()
         try:
             # torch_dtype, not dtype: the spelling every diffusers >= 0.35 takes (0.42 warns it is deprecated)
@@ -201,9 +205,9 @@ class SDInpainter:
         from PIL import Image
 
         height, width = image.shape[:2]
-        size_h, size_w = diffusion_size(height, width, self.options.resolution)
+        size_h, size_w = diffusion_size(height, width, self.params.resolution)
         resized = Image.fromarray(_resize(image, size_h, size_w))
-        o = self.options
+        o = self.params
         filled: list[np.ndarray | Failed] = []
         for chunk in _chunks(list(zip(masks, seeds)), o.batch_size):
             holes = [Image.fromarray(_resize_mask(mask, size_h, size_w)) for mask, _ in chunk]
@@ -245,12 +249,16 @@ def diffusion_size(height: int, width: int, resolution: int | None) -> tuple[int
 def _resize(array: np.ndarray, height: int, width: int) -> np.ndarray:
     if array.shape[:2] == (height, width):
         return array
+    import cv2
+
     shrinking = height * width < array.shape[0] * array.shape[1]
     return cv2.resize(array, (width, height), interpolation=cv2.INTER_AREA if shrinking else cv2.INTER_CUBIC)
 
 
 def _resize_mask(mask: np.ndarray, height: int, width: int) -> np.ndarray:
     """The hole at another size as 0/255: a pixel is a hole where any part of it was (never shrinks the hole)."""
+    import cv2
+
     interpolation = cv2.INTER_AREA if height * width < mask.size else cv2.INTER_LINEAR
     grey = cv2.resize(mask.astype(np.uint8) * 255, (width, height), interpolation=interpolation)
     return np.where(grey > 0, 255, 0).astype(np.uint8)

@@ -26,26 +26,20 @@ Each output records in meta["extra"]: "image_key" (the input image), "removed" (
 from __future__ import annotations
 
 import copy
+import functools
 from dataclasses import dataclass
 from typing import Annotated, Literal, Union
 
 import numpy as np
 from pydantic import Discriminator, Field, Tag, create_model
 
-from spfactory.build.inpainters import (
-    Failed,
-    Inpainter,
-    LamaOptions,
-    OpenCVInpainter,
-    OpenCVOptions,
-    SDOptions,
-    inpainter_for,
-)
+from spfactory.core import registry
 from spfactory.core.components import Resources, Stage, Task, derive_seed
 from spfactory.core.masks import decode_rle
 from spfactory.core.recipe import Params
 from spfactory.core.registry import register, tag
 from spfactory.core.sample import Reject, Sample, hashed_key
+from spfactory.vision.inpainters import Failed, Inpainter, LamaParams, OpenCVParams, SDParams
 
 
 class FanOutParams(Params):
@@ -58,29 +52,26 @@ class FanOutParams(Params):
     )
 
 
-class OpenCVParams(FanOutParams, OpenCVOptions):
+class OpenCVInpaintParams(FanOutParams, OpenCVParams):
     pass
 
 
-class LamaParams(FanOutParams, LamaOptions):
+class LamaInpaintParams(FanOutParams, LamaParams):
     pass
 
 
-class SDParams(FanOutParams, SDOptions):
+class SDInpaintParams(FanOutParams, SDParams):
     pass
 
 
-def _choice(options: type[Params], backend: str) -> type[Params]:
-    """A mixture entry: a backend's options plus its name and weight."""
+def _choice(inpainter: type[Inpainter]) -> type[Params]:
+    """A mixture entry: a backend's parameters plus its name and weight."""
     return create_model(
-        f"{options.__name__.removesuffix('Options')}Choice",
-        __base__=options,
-        backend=(Literal[backend], Field(description="the backend of this choice")),
+        f"{inpainter.Params.__name__.removesuffix('Params')}Choice",
+        __base__=inpainter.Params,
+        backend=(Literal[inpainter.name], Field(description="the backend of this choice")),
         weight=(float, Field(gt=0, description="relative frequency (weights are normalised to sum to 1)")),
     )
-
-
-CHOICE_OPTIONS = {"opencv": OpenCVOptions, "lama": LamaOptions, "sd": SDOptions}
 
 
 def _choice_tag(value) -> str | None:
@@ -88,28 +79,36 @@ def _choice_tag(value) -> str | None:
     return tag("inpaint", backend) if isinstance(backend, str) else None
 
 
-# Tagged like the stage of that backend, so recipe errors read stages[0].choices[1].weight (the
-# recipe drops registered tags from error paths); a custom error type because the recipe reads
-# pydantic's own tag errors as a wrong stage name.
-_CHOICES = tuple(
-    Annotated[_choice(options, name), Tag(tag("inpaint", name))] for name, options in CHOICE_OPTIONS.items()
-)
-MixtureChoice = Annotated[
-    Union[_CHOICES],  # noqa: UP007 (built at run time)
-    Discriminator(
-        _choice_tag,
-        custom_error_type="invalid_backend",
-        custom_error_message=f"each choice needs a `backend`, one of: {', '.join(CHOICE_OPTIONS)}",
-    ),
-]
-
-
-class MixtureParams(FanOutParams):
-    choices: list[MixtureChoice] = Field(
+@functools.cache
+def mixture_params() -> type[Params]:
+    """The mixture's parameters: a choice of every registered inpainter."""
+    inpainters = registry.components("inpainter")
+    # Tagged like the stage of that backend, so recipe errors read stages[0].choices[1].weight (the
+    # recipe drops registered tags from error paths); a custom error type because the recipe reads
+    # pydantic's own tag errors as a wrong stage name.
+    choices = tuple(Annotated[_choice(cls), Tag(tag("inpaint", name))] for name, cls in inpainters.items())
+    choice = Annotated[
+        Union[choices],  # noqa: UP007 (built at run time)
+        Discriminator(
+            _choice_tag,
+            custom_error_type="invalid_backend",
+            custom_error_message=f"each choice needs a `backend`, one of: {', '.join(inpainters)}",
+        ),
+    ]
+    choices_field = Field(
         min_length=1,
         description="backends to pick from per sample, each with its parameters and a weight "
         "(the paper: lama 0.6, sd 0.4)",
     )
+    return create_model("MixtureParams", __base__=FanOutParams, choices=(list[choice], choices_field))
+
+
+class RegisteredChoices:
+    """`MixtureInpaint.Params`, made on first use: by then every component module is imported, so an
+    inpainter registered by any of them is a choice (the registry is not complete while this module loads)."""
+
+    def __get__(self, instance, owner) -> type[Params]:
+        return mixture_params()
 
 
 @dataclass(frozen=True)
@@ -128,14 +127,17 @@ class Inpaint(Stage):
 
     def __init__(self, params, recipe):
         super().__init__(params, recipe)
-        self.inpainters: list[Inpainter] = [inpainter_for(options) for options in self._options()]
+        self.inpainters: list[Inpainter] = [
+            registry.lookup("inpainter", backend)(params) for backend, params in self._backends()
+        ]
         self.resources = Resources(
             gpus=1 if any(i.needs_gpu for i in self.inpainters) else 0,
-            model=not all(isinstance(i, OpenCVInpainter) for i in self.inpainters),
+            model=any(i.loads_model for i in self.inpainters),
         )
 
-    def _options(self) -> list[Params]:
-        return [self.params]
+    def _backends(self) -> list[tuple[str, Params]]:
+        """Each inpainter of the stage: its backend name and parameters."""
+        return [(self.backend, self.params)]
 
     def choose(self, key: str) -> int:
         """Which of `self.inpainters` fills the sample with this key."""
@@ -266,7 +268,7 @@ class OpenCVInpaint(Inpaint):
     """Inpaint with OpenCV (Telea or Navier-Stokes): no weights, fast, smooth fills."""
 
     backend = "opencv"
-    Params = OpenCVParams
+    Params = OpenCVInpaintParams
 
 
 @register("stage")
@@ -274,7 +276,7 @@ class LamaInpaint(Inpaint):
     """Inpaint with LaMa big-lama (TorchScript file): the paper's main inpainter."""
 
     backend = "lama"
-    Params = LamaParams
+    Params = LamaInpaintParams
 
 
 @register("stage")
@@ -282,7 +284,7 @@ class SDInpaint(Inpaint):
     """Inpaint with a Stable Diffusion inpainting pipeline (diffusers), seeded per sample."""
 
     backend = "sd"
-    Params = SDParams
+    Params = SDInpaintParams
 
 
 @register("stage")
@@ -291,15 +293,15 @@ class MixtureInpaint(Inpaint):
     (the paper: lama 0.6, sd 0.4); the one used is in meta["extra"]["inpaint_backend"]."""
 
     backend = "mixture"
-    Params = MixtureParams
+    Params = RegisteredChoices()
 
     def __init__(self, params, recipe):
         super().__init__(params, recipe)
         weights = np.array([choice.weight for choice in params.choices])
         self._cumulative = np.cumsum(weights / weights.sum())
 
-    def _options(self) -> list[Params]:
-        return list(self.params.choices)
+    def _backends(self) -> list[tuple[str, Params]]:
+        return [(choice.backend, choice) for choice in self.params.choices]
 
     def choose(self, key: str) -> int:
         uniform = derive_seed(self.recipe.seed, "inpaint-mixture", key) / 2**63

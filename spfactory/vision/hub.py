@@ -1,18 +1,17 @@
-"""Loading the models of the build stages: from a local folder (written by `save_pretrained`) or
-a hub id, on the device asked for.
+"""Where the vision models come from: a local folder (written by `save_pretrained`) or a hub id,
+checked before a run and loaded on the device asked for.
 
-transformers is imported inside the functions that need it: every command loads the stage
-modules (to validate recipes), importing transformers takes seconds, and only model stages
+transformers is imported inside the functions that need it: every command loads the component
+modules (to validate recipes), importing transformers takes seconds, and only model backends
 need it, in `check()` and `setup()`."""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 from spfactory.core.components import StageCheckError
-
-Device = Literal["auto", "cpu", "cuda"]
+from spfactory.vision.devices import Device, resolve_device
 
 SAVED_FOLDER = (
     "a folder written by save_pretrained (config.json, the weights, preprocessor_config.json, tokenizer files)"
@@ -60,29 +59,6 @@ def check_model(model: str, model_types: tuple[str, ...], what: str) -> None:
             f"{what}: model {model!r} is a {config.model_type!r} model; this backend needs "
             f"{' or '.join(repr(t) for t in model_types)}"
         )
-
-
-def check_device(device: Device, what: str) -> None:
-    if device == "cuda":
-        import torch
-
-        if not torch.cuda.is_available():
-            raise StageCheckError(
-                f"{what}: device cuda was asked for, but torch sees no GPU here; pass device: auto or cpu"
-            )
-
-
-def resolve_device(device: Device) -> str:
-    """`auto` is CUDA when torch sees a GPU, else the CPU."""
-    if device != "auto":
-        return device
-    import torch
-
-    return "cuda" if torch.cuda.is_available() else "cpu"
-
-
-def uses_gpu(device: Device) -> bool:
-    return resolve_device(device) == "cuda"
 
 
 def load_model(model_class: type, model: str, device: Device) -> Any:

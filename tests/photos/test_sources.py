@@ -11,14 +11,14 @@ import pyarrow.parquet as pq
 import pytest
 from PIL import Image
 
-from spfactory.build import sources
-from spfactory.build.images import ImageError, ImageParams, decode_image
-from spfactory.build.sources import LaionParquet, Load, knn_rows
 from spfactory.core.components import StageCheckError
 from spfactory.core.masks import decode_rle, encode_rle, mask_area, mask_bbox
 from spfactory.core.recipe import RecipeError, validate_recipe
 from spfactory.core.sample import hashed_key
-from tests.build.conftest import BLUE, RED, encode, halves, near, run_build
+from spfactory.photos import sources
+from spfactory.photos.sources import LaionParquet, Load, knn_rows
+from spfactory.vision.images import ImageError, ImageParams, decode_image
+from tests.photos.conftest import BLUE, RED, encode, halves, near, run_build
 
 # --------------------------------------------------------------------------- images
 

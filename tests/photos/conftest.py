@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-import spfactory.build.download  # noqa: F401  (registers the download stage)
-import spfactory.build.sources  # noqa: F401  (registers the sources and the load stage)
+import spfactory.photos.download  # noqa: F401  (registers the download stage)
+import spfactory.photos.sources  # noqa: F401  (registers the sources and the load stage)
 from spfactory.core.recipe import validate_recipe
 from spfactory.core.run import run_recipe
 

@@ -10,7 +10,6 @@ import io
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from PIL import ExifTags, Image, ImageOps
 from pydantic import Field
@@ -123,6 +122,8 @@ def _shrink(pixels: np.ndarray, max_side: int | None) -> np.ndarray:
     if max_side is None or max(width, height) <= max_side:
         return pixels
     size = _scaled_size(width, height, max_side)
+    import cv2
+
     return cv2.resize(pixels, size, interpolation=cv2.INTER_AREA)  # INTER_AREA: no aliasing when shrinking
 
 
@@ -150,6 +151,8 @@ def _rescaled(truth: dict, old: tuple[int, int], new: tuple[int, int]) -> dict:
     x0, y0, x1, y1 = truth["bbox"]
     scaled = {**truth, "bbox": [x0 * sx, y0 * sy, x1 * sx, y1 * sy]}
     if truth.get("mask"):
+        import cv2
+
         mask = decode_rle(truth["mask"]).astype(np.uint8)
         scaled["mask"] = encode_rle(cv2.resize(mask, new, interpolation=cv2.INTER_NEAREST) > 0)
     return scaled

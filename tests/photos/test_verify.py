@@ -2,14 +2,14 @@ import numpy as np
 import pytest
 import torch
 
-import spfactory.build.detect  # noqa: F401  (registers the detect stages)
-from spfactory.build.detect import Detection
-from spfactory.build.verify import verification
+import spfactory.photos.detect  # noqa: F401  (registers the detect stages)
 from spfactory.core.components import StageCheckError, Task
 from spfactory.core.recipe import validate_recipe
 from spfactory.core.run import run_recipe
 from spfactory.core.sample import Reject, Verification
-from tests.build.tiny_models import build_grounding_dino, build_owlvit, recipe_stages, source_sample
+from spfactory.photos.verify import verification
+from spfactory.vision.detectors import Detection
+from tests.photos.tiny_models import build_grounding_dino, build_owlvit, recipe_stages, source_sample
 
 TASK = Task("train-000000", "train", [])
 REMOVED = (10.0, 10.0, 30.0, 30.0)

@@ -3,11 +3,11 @@
 A source only says which images there are; it never reads pixels, because a source cannot
 reject an item and a bad file must become a `Reject`, not a crash. Each item becomes a Sample
 with no files yet: key = hashed_key(uri), meta["source"] = {"kind", "uri"}. One of two stages
-then fetches and decodes it (spfactory.build.images) and rejects what cannot be used:
+then fetches and decodes it (spfactory.vision.images) and rejects what cannot be used:
 
   load       for local sources (`image_folder`, `hf_dataset`, `coco`): it asks the recipe's
              source for the item's bytes (`LocalSource.read_bytes`)
-  download   for URL sources (`laion_parquet`), in spfactory.build.download
+  download   for URL sources (`laion_parquet`), in spfactory.photos.download
 
 Each stage refuses, before any work, a source meant for the other one, and says which to use.
 """
@@ -25,17 +25,16 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
-from pycocotools import mask as coco_mask
 from pydantic import Field, model_validator
 
-from spfactory.build.images import ImageError, ImageParams, decode_image, set_image
-from spfactory.build.vocabulary import PROMPTS
 from spfactory.core import registry
 from spfactory.core.components import Source, Stage, StageCheckError, Task, chunk_tasks
 from spfactory.core.paths import inside
 from spfactory.core.recipe import Params, RecipeError
 from spfactory.core.registry import register
 from spfactory.core.sample import Reject, Sample, hashed_key
+from spfactory.photos.vocabulary import PROMPTS
+from spfactory.vision.images import ImageError, ImageParams, decode_image, set_image
 
 IMAGE_EXTENSIONS = [".jpg", ".jpeg", ".png", ".webp", ".bmp", ".gif", ".tif", ".tiff"]
 PAPER_QUERIES = ["living room", "bedroom", "kitchen"]  # what the paper retrieved from LAION
@@ -282,6 +281,8 @@ def _coco_rle(segmentation, width: int, height: int) -> dict | None:
         return None
     if isinstance(segmentation, dict) and isinstance(segmentation["counts"], str):
         return {"size": list(segmentation["size"]), "counts": segmentation["counts"]}
+    from pycocotools import mask as coco_mask
+
     if isinstance(segmentation, list):
         rle = coco_mask.merge(coco_mask.frPyObjects(segmentation, height, width))
     else:

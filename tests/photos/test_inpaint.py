@@ -9,9 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-import spfactory.build.inpaint  # noqa: F401 (registers the inpaint stage and its backends)
-from spfactory.build.inpaint import composite, hashed_object_key
-from spfactory.build.inpainters import diffusion_size, pad_to_multiple
+import spfactory.photos.inpaint  # noqa: F401 (registers the inpaint stage and its backends)
 from spfactory.core import recipe as recipe_module
 from spfactory.core import registry
 from spfactory.core.components import Source, StageCheckError, Task
@@ -21,7 +19,9 @@ from spfactory.core.recipe import Params, RecipeError, validate_recipe
 from spfactory.core.run import run_recipe
 from spfactory.core.sample import Reject, Sample, hashed_key
 from spfactory.data import SPDataset
-from tests.build.tiny_models import sd_inpaint_pipeline
+from spfactory.photos.inpaint import composite, hashed_object_key
+from spfactory.vision.inpainters import diffusion_size, pad_to_multiple
+from tests.photos.tiny_models import sd_inpaint_pipeline
 
 BACKGROUND = (90, 140, 200)
 HEIGHT, WIDTH = 36, 44  # not multiples of 8: LaMa pads, SD resizes
@@ -305,7 +305,7 @@ def test_mixture_picks_backends_in_proportion_and_deterministically(lama_file, s
 
 
 def test_mixture_choices_are_validated(tmp_path):
-    with pytest.raises(RecipeError, match=r"choices\[0\]: each choice needs a `backend`, one of: opencv, lama, sd"):
+    with pytest.raises(RecipeError, match=r"choices\[0\]: each choice needs a `backend`, one of: lama, opencv, sd"):
         make_stage({"backend": "mixture", "choices": [{"backend": "lamma", "model": "x", "weight": 1}]})
     with pytest.raises(RecipeError, match=r"choices\[0\]\.weight: input should be greater than 0"):
         make_stage({"backend": "mixture", "choices": [{"backend": "opencv", "weight": 0}]})

@@ -1,4 +1,6 @@
-"""`spfactory build`: the real-image pipeline, as sources and stages of the engine.
+"""`spfactory build`: the real-image pipeline, turning photos into SP samples, as sources and
+stages of the engine. The models the stages run (detectors, segmenters, inpainters) and the image
+and box helpers are in spfactory.vision, which imports nothing from here.
 
 Data flow (every item is a `spfactory.core.sample.Sample`):
 

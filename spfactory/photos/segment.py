@@ -1,10 +1,10 @@
 """`segment`: a mask for every detected object, which becomes the Semantic Placement target.
 
-Backends: `sam` (Segment Anything from transformers, prompted with each box's centre point and
-optionally the box; of its 3 masks the one with the best predicted IoU is kept) and `coco` (no
-weights: the source's ground-truth masks). Then, as in the paper's code, each mask is dilated
-(15x15) so inpainting also covers the object's edge, and objects whose mask covers more than 10%
-of the image are dropped; an image with no object left is rejected. (The paper's final 8% limit
+Backends: `sam` (spfactory.vision.segmenters: Segment Anything, prompted with each box's centre
+point and optionally the box) and `coco` (no weights: the source's ground-truth masks). Then, as
+in the paper's code, each mask is dilated (15x15) so inpainting also covers the object's edge,
+and objects whose mask covers more than 10% of the image are dropped; an image with no object
+left is rejected. (The paper's final 8% limit
 per sample is the `object_area` stage.)
 
 The paper's code took SAM's best-scored mask only for some categories (books, laptops, ...) and
@@ -13,20 +13,21 @@ the first mask for the rest; here every category gets the best-scored one, as it
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, Literal
+from typing import Literal
 
-import cv2
 import numpy as np
 from pydantic import Field
 
-from spfactory.build import boxes
-from spfactory.build.detect import GROUND_TRUTH_MODEL, image_problem
-from spfactory.build.models import Device, check_device, check_model, load_model, load_pretrained, uses_gpu
 from spfactory.core.components import Resources, Stage, Task
 from spfactory.core.masks import decode_rle, encode_rle
 from spfactory.core.recipe import Params
 from spfactory.core.registry import register
 from spfactory.core.sample import Reject, Sample
+from spfactory.photos.detect import GROUND_TRUTH_MODEL, image_problem
+from spfactory.vision import boxes
+from spfactory.vision.devices import Device, check_device, uses_gpu
+from spfactory.vision.hub import check_model
+from spfactory.vision.segmenters import SamSegmenter
 
 # A mask (HxW bool, the image's size), or the reason an object has none.
 MaskOrReason = np.ndarray | str
@@ -51,6 +52,8 @@ def dilate(mask: np.ndarray, size: int) -> np.ndarray:
     """`mask` grown by a size x size square of ones (size 0 or 1: unchanged)."""
     if size <= 1:
         return mask.astype(bool)
+    import cv2
+
     return cv2.dilate(mask.astype(np.uint8), np.ones((size, size), np.uint8)).astype(bool)
 
 
@@ -98,73 +101,6 @@ def objects_problem(sample: Sample) -> str | None:
     return None
 
 
-# --- SAM ------------------------------------------------------------------------------------
-
-
-def sam_prompts(
-    object_boxes: Sequence[boxes.Box], original: tuple[int, int], resized: tuple[int, int], with_box: bool
-) -> dict:
-    """SAM's prompt tensors for one image: each box's centre point (label 1 = on the object), and
-    the box itself when `with_box`, in the coordinates of the resized image the model sees.
-    `original` and `resized` are (height, width)."""
-    import torch
-
-    sx, sy = resized[1] / original[1], resized[0] / original[0]
-    scaled = [boxes.scale(box, sx, sy) for box in object_boxes]
-    prompts = {
-        "input_points": torch.tensor([[[boxes.centre(box)] for box in scaled]], dtype=torch.float32),
-        "input_labels": torch.ones((1, len(scaled), 1), dtype=torch.int64),
-    }
-    if with_box:
-        prompts["input_boxes"] = torch.tensor([scaled], dtype=torch.float32)
-    return prompts
-
-
-def best_masks(pred_masks: Any, iou_scores: Any) -> Any:
-    """(objects, 3, h, w) mask logits and (objects, 3) predicted IoUs -> (objects, h, w): for each
-    object, the mask SAM rates best."""
-    import torch
-
-    best = iou_scores.argmax(dim=1)
-    return pred_masks[torch.arange(pred_masks.shape[0]), best]
-
-
-class SamSegmenter:
-    """A loaded SAM: the image encoder runs once per batch, the mask decoder once per image."""
-
-    def __init__(self, model: str, device: Device):
-        from transformers import SamModel
-        from transformers.models.sam.image_processing_pil_sam import SamImageProcessorPil
-
-        self.net = load_model(SamModel, model, device)
-        self.processor = load_pretrained(SamImageProcessorPil, model)
-
-    def segment(
-        self, images: list[np.ndarray], object_boxes: list[list[boxes.Box]], with_box: bool
-    ) -> list[np.ndarray]:
-        """Each image's masks, (objects, height, width) bool at the image's own size."""
-        import torch
-
-        device = self.net.device
-        encoded = self.processor(images=images, return_tensors="pt", input_data_format="channels_last")
-        masks = []
-        with torch.inference_mode():
-            embeddings = self.net.get_image_embeddings(encoded["pixel_values"].to(device))
-            for i, image_boxes in enumerate(object_boxes):
-                original = tuple(encoded["original_sizes"][i].tolist())
-                resized = tuple(encoded["reshaped_input_sizes"][i].tolist())
-                prompts = {k: v.to(device) for k, v in sam_prompts(image_boxes, original, resized, with_box).items()}
-                out = self.net(image_embeddings=embeddings[i : i + 1], multimask_output=True, **prompts)
-                masks.append(self.to_image_size(best_masks(out.pred_masks[0], out.iou_scores[0]), original, resized))
-        return masks
-
-    def to_image_size(self, low_res: Any, original: tuple[int, int], resized: tuple[int, int]) -> np.ndarray:
-        """(objects, h, w) mask logits over the padded model input -> (objects, height, width) bool
-        masks of the image: the padding is cut off, then the rest is scaled to the image's size."""
-        full = self.processor.post_process_masks([low_res[:, None].float()], [original], [resized])[0]
-        return full[:, 0].cpu().numpy()
-
-
 class SamParams(MaskParams):
     model: str = Field("facebook/sam-vit-huge", description="a folder written by save_pretrained, or a hub id")
     prompt: Literal["point", "point+box"] = Field(
@@ -190,7 +126,7 @@ class SegmentSam(Stage):
     def check(self) -> None:
         what = f"stage {self.name} (backend {self.backend})"
         check_device(self.params.device, what)
-        check_model(self.params.model, ("sam",), what)
+        check_model(self.params.model, SamSegmenter.model_types, what)
 
     def setup(self) -> None:
         self._segmenter = SamSegmenter(self.params.model, self.params.device)

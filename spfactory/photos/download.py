@@ -4,7 +4,7 @@ Per batch, a thread pool fetches the URLs concurrently. Each fetch follows redir
 (so every hop is checked), refuses non-http(s) URLs and, unless allowed, hosts that resolve to
 loopback, private or link-local addresses (SSRF: a URL list must not reach your own network),
 honours X-Robots-Tag noai / noimageai opt-outs, checks the content type, stops reading past
-`max_bytes` or the time limit, and decodes the body with spfactory.build.images. Transient
+`max_bytes` or the time limit, and decodes the body with spfactory.vision.images. Transient
 failures (timeouts, connection errors, HTTP 429 and 5xx) are retried with exponential
 backoff, and once more at the end of the batch after a pause. Every failure is a `Reject`
 with a precise reason ("HTTP 404", "timed out after 10 s", "not an image (text/html)", ...).
@@ -28,12 +28,12 @@ import requests
 from pydantic import Field
 
 import spfactory
-from spfactory.build.images import ImageError, ImageParams, decode_image, set_image
-from spfactory.build.sources import UrlSource
 from spfactory.core import registry
 from spfactory.core.components import Resources, Stage, StageCheckError, Task
 from spfactory.core.registry import register
 from spfactory.core.sample import Reject, Sample
+from spfactory.photos.sources import UrlSource
+from spfactory.vision.images import ImageError, ImageParams, decode_image, set_image
 
 USER_AGENT_TOKEN = "spfactory"  # X-Robots-Tag lines addressed to this agent apply to us
 OPT_OUT_DIRECTIVES = frozenset({"noai", "noimageai"})

@@ -5,20 +5,14 @@ from transformers.models.grounding_dino.modeling_grounding_dino import Grounding
 from transformers.models.owlv2.modeling_owlv2 import Owlv2ObjectDetectionOutput
 from transformers.models.owlvit.modeling_owlvit import OwlViTObjectDetectionOutput
 
-from spfactory.build.detect import (
-    Detection,
-    GroundingDinoDetector,
-    Owlv2Detector,
-    OwlViTDetector,
-    decode_queries,
-    prompt_text,
-    select,
-)
+from spfactory.core import registry
 from spfactory.core.components import StageCheckError, Task
 from spfactory.core.recipe import validate_recipe
 from spfactory.core.run import run_recipe
 from spfactory.core.sample import Reject
-from tests.build.tiny_models import (
+from spfactory.photos.detect import select
+from spfactory.vision.detectors import Detection, decode_queries, prompt_text
+from tests.photos.tiny_models import (
     build_grounding_dino,
     build_owlv2,
     build_owlvit,
@@ -27,7 +21,7 @@ from tests.build.tiny_models import (
 )
 
 TASK = Task("train-000000", "train", [])
-DETECTORS = {"owlv2": Owlv2Detector, "owlvit": OwlViTDetector, "grounding-dino": GroundingDinoDetector}
+DETECTORS = registry.components("detector")
 VASE_AND_CLOCK = [("vase", "vase"), ("alarm clock", "alarm clock")]
 
 
@@ -68,7 +62,7 @@ def test_owl_boxes_become_pixels_of_the_original_image(models, backend, output_c
 
 
 def test_grounding_dino_scores_each_prompt_by_its_tokens_and_boxes_span_the_image(models):
-    detector = GroundingDinoDetector(str(models["grounding-dino"]), "cpu", VASE_AND_CLOCK)
+    detector = DETECTORS["grounding-dino"](str(models["grounding-dino"]), "cpu", VASE_AND_CLOCK)
     assert prompt_text(["vase", "alarm clock"]) == ("vase. alarm clock.", [(0, 4), (6, 17)])
     # [CLS] v ##a ##s ##e . a ##l ##a ##r ##m c ##l ##o ##c ##k . [SEP]
     assert detector.owner.tolist() == [-1, 0, 0, 0, 0, -1] + [1] * 10 + [-1, -1]

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from spfactory.build import boxes
+from spfactory.vision import boxes
 
 
 def test_iou_of_hand_made_boxes():

@@ -13,11 +13,11 @@ import pyarrow.parquet as pq
 import pytest
 import requests
 
-from spfactory.build.download import Download, DownloadParams, FetchError, check_url, fetch_with_retries, opt_out
-from spfactory.build.sources import new_sample
 from spfactory.core.components import StageCheckError, Task
 from spfactory.core.recipe import validate_recipe
-from tests.build.conftest import BLUE, RED, near, run_build
+from spfactory.photos.download import Download, DownloadParams, FetchError, check_url, fetch_with_retries, opt_out
+from spfactory.photos.sources import new_sample
+from tests.photos.conftest import BLUE, RED, near, run_build
 
 TIMEOUT_S = 1.0
 

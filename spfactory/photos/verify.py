@@ -17,18 +17,11 @@ from __future__ import annotations
 
 from pydantic import Field
 
-from spfactory.build import boxes
-from spfactory.build.detect import (
-    Detection,
-    DetectorStage,
-    GroundingDinoDetector,
-    ModelParams,
-    Owlv2Detector,
-    OwlViTDetector,
-    with_default_model,
-)
 from spfactory.core.registry import register
 from spfactory.core.sample import Reject, Sample
+from spfactory.photos.detect import DetectorStage, ModelParams, with_default_model
+from spfactory.vision import boxes
+from spfactory.vision.detectors import Detection, GroundingDinoDetector, Owlv2Detector, OwlViTDetector
 
 
 class VerifyParams(ModelParams):
