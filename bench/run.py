@@ -3,7 +3,8 @@
 Writes bench/results.json and prints it. Goals: shard write+read >= 0.9 of raw webdataset;
 render-sim >= 0.8 of a bare SAPIEN loop; download >= 1.0x img2dataset's images/s; peak memory
 flat when the input grows 10x; build throughput per stage (where the time goes); the training
-data path >= 2x what a step consumes, and a training step >= 0.9 of a bare PyTorch loop."""
+data path >= 2x what a step consumes, and a training step >= 0.9 of a bare PyTorch loop; `spfactory --help` and
+`spfactory validate` start in <= 2x the time and memory of importing typer, pydantic, yaml and numpy."""
 
 from __future__ import annotations
 
@@ -20,12 +21,14 @@ import embodied_bench  # noqa: E402
 import memory_bench  # noqa: E402
 import shards_bench  # noqa: E402
 import sim_bench  # noqa: E402
+import startup_bench  # noqa: E402
 import train_bench  # noqa: E402
 
 
 def main() -> None:
     results = {}
     for name, bench in (
+        ("startup", startup_bench.run),
         ("shards", shards_bench.run),
         ("render_sim", sim_bench.run),
         ("download", download_bench.run),

@@ -1,0 +1,57 @@
+"""How fast the CLI starts: `spfactory --help` and `spfactory validate recipes/sim-demo.yaml` against a bare
+`python -c "import typer, pydantic, yaml, numpy"` (the libraries the CLI cannot start without), each in a
+fresh process. Goal: at most 2x its wall time and 2x its peak memory (RSS)."""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+BASELINE = [sys.executable, "-c", "import typer, pydantic, yaml, numpy"]
+COMMANDS = {
+    "help": [sys.executable, "-m", "spfactory", "--help"],
+    "validate": [sys.executable, "-m", "spfactory", "validate", "recipes/sim-demo.yaml"],
+}
+
+
+def measure(argv: list[str]) -> tuple[float, float]:
+    """Wall seconds and peak RSS (MB) of one run of `argv`, in the repository root."""
+    with tempfile.TemporaryFile() as errors:
+        start = time.perf_counter()
+        process = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=errors)
+        _, status, usage = os.wait4(process.pid, 0)  # this child's own rusage, not every child's so far
+        seconds = time.perf_counter() - start
+        process.returncode = os.waitstatus_to_exitcode(status)
+        if process.returncode:
+            errors.seek(0)
+            raise RuntimeError(f"{' '.join(argv[1:])} failed: {errors.read().decode()[-2000:]}")
+    return seconds, usage.ru_maxrss / 1024  # Linux: kilobytes
+
+
+def run(repeats: int = 5) -> dict:
+    runs: dict[str, list[tuple[float, float]]] = {"baseline": [], **{name: [] for name in COMMANDS}}
+    measure(BASELINE)  # a first run warms the file cache for all
+    for _ in range(repeats):  # interleaved, so load on the machine hits every command alike
+        runs["baseline"].append(measure(BASELINE))
+        for name, argv in COMMANDS.items():
+            runs[name].append(measure(argv))
+    seconds = {name: statistics.median(s for s, _ in values) for name, values in runs.items()}
+    megabytes = {name: statistics.median(m for _, m in values) for name, values in runs.items()}
+    return {
+        "baseline": " ".join(BASELINE[1:]),
+        "seconds": {name: round(value, 3) for name, value in seconds.items()},
+        "peak_rss_mb": {name: round(value, 1) for name, value in megabytes.items()},
+        "time_ratio": {name: round(seconds[name] / seconds["baseline"], 2) for name in COMMANDS},
+        "rss_ratio": {name: round(megabytes[name] / megabytes["baseline"], 2) for name in COMMANDS},
+    }
+
+
+if __name__ == "__main__":
+    print(json.dumps(run(), indent=1))
