@@ -12,7 +12,7 @@ import sapien
 
 from spfactory.embodied.env import StretchKinematics, base_matrix, draw_stretch
 from spfactory.embodied.run import EmbodiedRecipe, run_episode, scene_spec
-from spfactory.sim.world import SimWorld
+from spfactory.sim.render.world import SimWorld
 
 CATEGORIES = ["cushion", "potted plant", "book", "vase", "alarm clock", "laptop", "toaster", "trash can"]
 

@@ -24,10 +24,10 @@ import yaml
 from spfactory.core.recipe import validate_recipe
 from spfactory.core.run import run_recipe
 from spfactory.data import shard_paths
+from spfactory.sim.render.world import SimWorld, sapien_from_opencv_pose
 from spfactory.sim.scene import object_label
-from spfactory.sim.sources import scene_source
-from spfactory.sim.viewpoints import camera_inside_free_space, polar_viewpoints
-from spfactory.sim.world import SimWorld, sapien_from_opencv_pose
+from spfactory.sim.scenes.sources import scene_source
+from spfactory.sim.views.viewpoints import camera_inside_free_space, polar_viewpoints
 
 PICTURES = ("Color", "Position", "Segmentation", "Normal")
 ROOT = Path(__file__).resolve().parents[1]

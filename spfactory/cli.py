@@ -107,7 +107,7 @@ def _run_dataset_recipe(
             f"{recipe_path} is a {'simulator' if is_sim else 'non-simulator'} recipe: run `spfactory {other} {recipe_path}`"
         )
     if simulator:
-        from spfactory.sim.device import check_render_device
+        from spfactory.sim.render.device import check_render_device
 
         check_render_device()
     stats = run_recipe(recipe, overwrite=overwrite, progress=True)

@@ -29,8 +29,8 @@ import numpy as np
 import sapien
 from scipy.spatial import ConvexHull
 
-from spfactory.sim import navigation, raster
-from spfactory.sim.labels import upward, valid_labels
+from spfactory.sim.geometry import navigation, raster
+from spfactory.sim.render.world import SimWorld
 from spfactory.sim.scene import (
     LABEL_CLUTTER,
     LABEL_FLOOR,
@@ -39,7 +39,7 @@ from spfactory.sim.scene import (
     SceneSpec,
     object_label,
 )
-from spfactory.sim.world import SimWorld
+from spfactory.sim.views.labels import upward, valid_labels
 
 URDF_NAME = "SE3/stretch_description_SE3_eoa_wrist_dw3_tool_sg3.urdf"
 CAMERA_LINK = "camera_color_optical_frame"

@@ -41,9 +41,9 @@ from spfactory.embodied.env import (
     label_name,
     surface_below,
 )
-from spfactory.sim import exploration
-from spfactory.sim.labels import back_project, valid_labels
+from spfactory.sim.geometry import exploration
 from spfactory.sim.scene import LABEL_FLOOR
+from spfactory.sim.views.labels import back_project, valid_labels
 
 Predictor = Callable[[Observation, StretchEnv], np.ndarray]  # (H, W) bool SP mask
 _EIGHT = np.ones((3, 3), bool)

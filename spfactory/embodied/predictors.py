@@ -17,8 +17,8 @@ import numpy as np
 from spfactory.core.recipe import RecipeError
 from spfactory.embodied.env import Observation, StretchEnv
 from spfactory.embodied.policy import Predictor
-from spfactory.sim.labels import upward
 from spfactory.sim.scene import LABEL_FLOOR, OBJECT_LABEL_OFFSET, SceneSpec
+from spfactory.sim.views.labels import upward
 
 ORACLE = "oracle"
 

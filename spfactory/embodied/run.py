@@ -34,10 +34,10 @@ from spfactory.embodied.policy import (
 )
 from spfactory.embodied.predictors import check_predictor, make_predictor
 from spfactory.sim.catalog import OBJECT_CATEGORIES
-from spfactory.sim.homes import generate_home
-from spfactory.sim.layout import generate_scene
+from spfactory.sim.rooms.generate import generate_scene
+from spfactory.sim.rooms.homes import generate_home
 from spfactory.sim.scene import ObjectSpec, SceneSpec
-from spfactory.sim.sources import SceneLoadError, SceneSource
+from spfactory.sim.scenes.sources import SceneLoadError, SceneSource
 
 FAILURES = (NAVIGATION, PLACE, INCORRECT_SP)
 SHARES = ("render", "physics")  # the rest of an episode's time: scene build, policy, predictor
@@ -107,8 +107,6 @@ def load_embodied_recipe(path: str | Path, overrides: list[str] | tuple[str, ...
 
 def scene_source(recipe: EmbodiedRecipe) -> SceneSource:
     """The recipe's `scenes.source`, built as render-sim builds its source (one per process)."""
-    import spfactory.sim.loader  # noqa: F401 (registers mesh_scenes and habitat_scenes)
-
     config = dict(recipe.scenes.source)
     key = json.dumps(config, sort_keys=True)
     if key not in _sources:

@@ -19,7 +19,7 @@ from spfactory.embodied.env import (
     check_placement,
 )
 from spfactory.sim.catalog import VALID_RECEPTACLES
-from spfactory.sim.layout import generate_scene
+from spfactory.sim.rooms.generate import generate_scene
 from spfactory.sim.scene import LABEL_CLUTTER, LABEL_ROBOT, Body, Part, ReadyParts, object_label, pose_matrix
 
 SMALL = EnvConfig(width=96, height=72)

@@ -10,9 +10,9 @@ import pytest
 
 from spfactory.embodied.env import EnvConfig, StretchEnv, StretchKinematics
 from spfactory.embodied.policy import NAVIGATION, PlacePolicy, PolicyConfig
-from spfactory.sim.labels import back_project, valid_labels
-from spfactory.sim.layout import generate_scene
+from spfactory.sim.rooms.generate import generate_scene
 from spfactory.sim.scene import LABEL_FLOOR
+from spfactory.sim.views.labels import back_project, valid_labels
 
 SMALL = EnvConfig(width=160, height=120)
 SHORT = PolicyConfig(explore_steps=20, max_steps=60)

@@ -14,7 +14,7 @@ from spfactory.core.recipe import RecipeError
 from spfactory.embodied.env import EnvConfig, StretchEnv, StretchKinematics
 from spfactory.embodied.policy import NAVIGATION, PlacePolicy, PolicyConfig
 from spfactory.embodied.run import EmbodiedRecipe, evaluate_embodied, load_embodied_recipe
-from spfactory.sim.layout import generate_scene
+from spfactory.sim.rooms.generate import generate_scene
 
 SMALL = EnvConfig(width=128, height=96)
 SHORT = PolicyConfig(explore_steps=30, max_steps=300)

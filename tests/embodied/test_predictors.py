@@ -13,8 +13,8 @@ from spfactory.embodied.env import EnvConfig, StretchEnv
 from spfactory.embodied.policy import NAVIGATION, PlacePolicy, PolicyConfig
 from spfactory.embodied.predictors import check_predictor, make_predictor
 from spfactory.embodied.run import EmbodiedRecipe, evaluate_embodied
-from spfactory.sim.labels import upward
-from spfactory.sim.layout import generate_scene
+from spfactory.sim.rooms.generate import generate_scene
+from spfactory.sim.views.labels import upward
 from tests.eval.test_vlm import Chat, server  # noqa: F401 (the loopback OpenAI-compatible server fixture)
 
 

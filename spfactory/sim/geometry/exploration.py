@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from spfactory.sim.navigation import OccupancyGrid, grid_path
+from spfactory.sim.geometry.navigation import OccupancyGrid, grid_path
 
 UNKNOWN, FREE, OCCUPIED = 0, 1, 2
 _ANGLE_EPS = 1e-6  # degrees

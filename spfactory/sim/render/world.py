@@ -26,7 +26,7 @@ import numpy as np
 import sapien
 import trimesh
 
-from spfactory.sim.device import NO_DEVICE_HELP, RenderDeviceError
+from spfactory.sim.render.device import NO_DEVICE_HELP, RenderDeviceError
 from spfactory.sim.scene import (
     FLOOR_ID,
     LABEL_CEILING,

@@ -19,8 +19,8 @@ import cv2
 import numpy as np
 import trimesh
 
-from spfactory.sim import raster
 from spfactory.sim.catalog import FLOOR, VALID_RECEPTACLES
+from spfactory.sim.geometry import raster
 from spfactory.sim.scene import LABEL_FLOOR, SceneSpec, Size
 
 UP_COSINE = 0.9  # a pixel is on an upward-facing surface when cos(normal, up) > 0.9 (the paper's RSP)

@@ -1,6 +1,6 @@
 """render-sim's render stage: every view of a scene, with and without the object, and its labels.
 
-One task = one scene (from a scene source, `spfactory.sim.sources`); its one item names the
+One task = one scene (from a scene source, `spfactory.sim.scenes.sources`); its one item names the
 scene. The stage builds and settles the scene once, then renders
 - polar views: cameras on circles around each object, aimed at a point near it so that the
   object lands anywhere in the frame (`aim_spread`; 0 is the paper's camera, looking at the
@@ -17,6 +17,7 @@ from __future__ import annotations
 import time
 from collections import defaultdict
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -26,10 +27,8 @@ from spfactory.core.masks import encode_rle, mask_bbox
 from spfactory.core.recipe import Params
 from spfactory.core.registry import register
 from spfactory.core.sample import Reject, Sample
-from spfactory.sim import exploration, navigation
 from spfactory.sim.catalog import FLOOR, OBJECT_CATEGORIES
-from spfactory.sim.device import check_render_device
-from spfactory.sim.labels import FitMaps, SceneTriangles, back_project, upward, valid_labels
+from spfactory.sim.render.device import check_render_device
 from spfactory.sim.scene import (
     FLOOR_ID,
     LABEL_FLOOR,
@@ -40,9 +39,13 @@ from spfactory.sim.scene import (
     object_label,
     scene_rng,
 )
-from spfactory.sim.sources import SceneLoadError, scene_source
-from spfactory.sim.viewpoints import aim_off_centre, camera_inside_free_space, look_at, polar_viewpoints
-from spfactory.sim.world import SimWorld
+from spfactory.sim.scenes.sources import SceneLoadError, scene_source
+from spfactory.sim.views.viewpoints import aim_off_centre, camera_inside_free_space, look_at, polar_viewpoints
+
+if TYPE_CHECKING:  # the registry imports this module: the simulator (sapien, trimesh, scipy, cv2) loads in process()
+    from spfactory.sim.geometry import navigation
+    from spfactory.sim.render.world import SimWorld
+    from spfactory.sim.views.labels import FitMaps, SceneTriangles
 
 MIN_OTHER_PIXELS = 64  # other objects smaller than this in a view are not recorded
 MIN_IN_VIEW_PIXELS = 16  # prefer_in_view: a category shows when its objects cover this many pixels
@@ -166,6 +169,10 @@ class RenderViews(Stage):
     # -- scene ----------------------------------------------------------------------------------
 
     def _build(self, spec: SceneSpec) -> _Scene:
+        from spfactory.sim.geometry import navigation
+        from spfactory.sim.render.world import SimWorld
+        from spfactory.sim.views.labels import SceneTriangles
+
         p = self.params
         start = time.perf_counter()
         world = SimWorld(spec, p.width, p.height, p.fov_deg)
@@ -183,6 +190,8 @@ class RenderViews(Stage):
         return scene
 
     def _grid(self, meshes: list) -> navigation.OccupancyGrid:
+        from spfactory.sim.geometry import navigation
+
         frontier = self.params.frontier or FrontierViews()
         return navigation.OccupancyGrid.from_meshes(
             [m for label, m in meshes if label == LABEL_FLOOR],
@@ -239,6 +248,8 @@ class RenderViews(Stage):
             yield Reject(key, f"no viewpoint where the object covers >= {p.min_coverage:.0%} of the frame")
 
     def _frontier_views(self, scene: _Scene, rng: np.random.Generator):
+        from spfactory.sim.geometry import exploration
+
         p = self.params.frontier
         scene_id = scene.spec.scene_id
         if scene.grid is None:
@@ -307,6 +318,9 @@ class RenderViews(Stage):
     def _sample(self, scene: _Scene, view: _View, seen_labels: np.ndarray, seen_rgb: np.ndarray | None = None):
         """Render the view without the hidden objects and label it. `seen_labels` is the label
         picture with them; when `seen_rgb` is not given, the last render was that same view."""
+        from spfactory.sim.geometry import navigation
+        from spfactory.sim.views.labels import back_project, upward, valid_labels
+
         world, spec = scene.world, scene.spec
         start = time.perf_counter()
         if seen_rgb is None:
@@ -363,6 +377,8 @@ class RenderViews(Stage):
         return Sample(view.key, meta, files)
 
     def _fit_maps(self, scene: _Scene, view: _View) -> FitMaps:
+        from spfactory.sim.views.labels import FitMaps, valid_labels
+
         hidden = tuple(sorted(o.id for o in view.hidden))
         if hidden not in scene.fit_maps:
             scene.fit_maps[hidden] = FitMaps(

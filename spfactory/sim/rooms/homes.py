@@ -27,28 +27,16 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from spfactory.sim.layout import (
-    ROOM_TYPES,
-    WALL_THICKNESS,
-    WALLS,
-    RoomLayout,
-    RoomType,
-    belongs,
-    blocks_robot,
-    checked_categories,
-    floor_regions,
-    free_floor,
-    furnish_room,
-    furnished_scene,
-    keep_clear_zone,
-    place_doors,
-    wall_face,
-)
+from spfactory.sim.rooms.floor import blocks_robot, floor_regions, free_floor
+from spfactory.sim.rooms.furnish import RoomLayout, furnish_room
+from spfactory.sim.rooms.generate import checked_categories, furnished_scene
+from spfactory.sim.rooms.types import MAX_ROOMS, ROOM_TYPES, RoomType, belongs
+from spfactory.sim.rooms.walls import WALL_THICKNESS, WALLS, keep_clear_zone, place_doors, wall_face
 from spfactory.sim.scene import FLOOR_ID, LABEL_WALL, Doorway, Opening, Room, SceneSpec, scene_rng
 
 log = logging.getLogger(__name__)
 
-MAX_ROOMS = 6
+
 CORE_ROOMS = ("living room", "kitchen", "bedroom", "bathroom")  # the first rooms of an n-room home
 EXTRA_ROOMS = ("bedroom", "office", "dining room", "bathroom")  # what further rooms are drawn from
 DOORWAY_WIDTH = (0.85, 1.0)

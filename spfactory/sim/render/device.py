@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import functools
 
+from spfactory.core.errors import UserError
 
-class RenderDeviceError(RuntimeError):
+
+class RenderDeviceError(UserError, RuntimeError):
     """SAPIEN found no Vulkan device to render with."""
 
 

@@ -19,7 +19,7 @@ import trimesh
 from scipy import ndimage
 from skimage.graph import MCP_Geometric
 
-from spfactory.sim import raster
+from spfactory.sim.geometry import raster
 
 HEIGHT_TOLERANCE = 0.02  # m; reachable() takes points this far below the floor as on it
 FLOOR_NORMAL_MIN_Z = 0.9  # a floor triangle faces up within about 25 degrees

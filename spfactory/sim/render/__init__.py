@@ -1,0 +1,1 @@
+"""Rendering SceneSpecs in SAPIEN: the world (bodies, physics settling, cameras) and the render device."""
