@@ -53,10 +53,11 @@ class ExecutorConfig(Params):
     )
 
 
-def component_union(kind: str, key: str):
-    """A tagged union of the parameter models of every registered `kind`, keyed by `key`."""
+def component_union(kinds: str | tuple[str, ...], key: str):
+    """A tagged union of the parameter models of every registered component of `kinds`, keyed by `key`."""
     members = []
-    for tag_name, cls in registry.components(kind).items():
+    kinds = (kinds,) if isinstance(kinds, str) else kinds
+    for tag_name, cls in [item for kind in kinds for item in registry.components(kind).items()]:
         fields: dict[str, Any] = {key: (Literal[cls.name], ...)}
         if getattr(cls, "backend", None):
             fields["backend"] = (Literal[cls.backend], ...)

@@ -27,8 +27,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import sapien
+from pydantic import Field
 from scipy.spatial import ConvexHull
 
+from spfactory.core.recipe import Params
 from spfactory.sim.geometry import navigation, raster
 from spfactory.sim.render.world import SimWorld
 from spfactory.sim.scene import (
@@ -56,6 +58,10 @@ TURN_STEP_DEG = 30.0
 LOOK_STEP_DEG = 30.0
 STILL_SECONDS = 2.0  # a released object must settle and then stay still this long
 STILL_TOLERANCE = 0.01  # m it may move while counted still
+GRID_RESOLUTION = 0.05  # m per occupancy-grid cell
+ROBOT_RADIUS = 0.18  # m: the base footprint the grid keeps clear of obstacles
+START_HEAD_TILT_DEG = -30.0
+SETTLE_SECONDS = 1.5  # physics before the episode starts, so objects rest
 
 
 class Action(enum.Enum):
@@ -66,17 +72,15 @@ class Action(enum.Enum):
     LOOK_DOWN = "look_down"
 
 
-@dataclass(frozen=True)
-class EnvConfig:
-    width: int = 640
-    height: int = 480
-    fov_deg: float = 42.0  # vertical; the D435i colour camera's short side
-    grid_resolution: float = 0.05
-    robot_radius: float = 0.18
-    arm_step: float = 0.1  # m per continuous lift / extension step (0.02-0.1)
-    joint_step: float = 0.1  # rad per continuous wrist / head step (0.02-0.1)
-    start_head_tilt_deg: float = -30.0
-    settle_seconds: float = 1.5
+class EnvConfig(Params):
+    """The robot's head camera and continuous steps (an embodied recipe's `env:`)."""
+
+    width: int = Field(640, ge=32, le=2048, description="head camera width, pixels")
+    height: int = Field(480, ge=32, le=2048, description="head camera height, pixels")
+    # vertical; the D435i colour camera's short side
+    fov_deg: float = Field(42.0, gt=5, lt=170, description="head camera vertical field of view, degrees")
+    arm_step: float = Field(0.1, ge=0.02, le=0.1, description="lift / extension per continuous step, m")
+    joint_step: float = Field(0.1, ge=0.02, le=0.1, description="wrist / head joint per continuous step, rad")
 
 
 @dataclass(eq=False)
@@ -222,22 +226,23 @@ class StretchEnv:
         self,
         spec: SceneSpec,
         held_object_id: int,
-        config: EnvConfig = EnvConfig(),
+        config: EnvConfig | None = None,
         kinematics: StretchKinematics | None = None,
     ) -> None:
+        config = config or EnvConfig()
         self.spec, self.config = spec, config
         self.held_id: int | None = held_object_id
         self.obj = spec.object(held_object_id)
         self.category = self.obj.category
         self.kin = kinematics or StretchKinematics()
         self.world = SimWorld(spec, config.width, config.height, config.fov_deg)
-        self.world.settle(config.settle_seconds)
+        self.world.settle(SETTLE_SECONDS)
         meshes = self.world.world_meshes(hidden_object_ids=[held_object_id])
         self.grid = navigation.OccupancyGrid.from_meshes(
             [m for label, m in meshes if label == LABEL_FLOOR],
             [m for label, m in meshes if label != LABEL_FLOOR],
-            resolution=config.grid_resolution,
-            robot_radius=config.robot_radius,
+            resolution=GRID_RESOLUTION,
+            robot_radius=ROBOT_RADIUS,
         )
         # what the arm may hit: (label, bounds, triangles, their mesh ids) per mesh
         self._obstacles = [
@@ -247,7 +252,7 @@ class StretchEnv:
         self.base = np.zeros(3)  # x, y, yaw (rad), world frame
         self.start = np.zeros(3)
         self.joints = {"lift": 0.6, "extension": 0.0, "wrist_yaw": 0.0, "head_pan": 0.0, "head_tilt": 0.0}
-        self.joints["head_tilt"] = np.deg2rad(config.start_head_tilt_deg)
+        self.joints["head_tilt"] = np.deg2rad(START_HEAD_TILT_DEG)
         self.gripper_closed = True
         self.steps = 0
         self.collisions = 0

@@ -27,9 +27,11 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
+from pydantic import Field
 from scipy import ndimage
 from skimage.graph import MCP_Geometric
 
+from spfactory.core.recipe import Params
 from spfactory.embodied.env import (
     MOVE_STEP,
     TURN_STEP_DEG,
@@ -49,23 +51,24 @@ Predictor = Callable[[Observation, StretchEnv], np.ndarray]  # (H, W) bool SP ma
 _EIGHT = np.ones((3, 3), bool)
 NAVIGATION, PLACE, INCORRECT_SP = "navigation", "place", "incorrect_sp"
 APPROACH_TRIES = 4  # floor spots the place policy tries around a slab
+SENSOR_RANGE = 3.5  # m the exploration's range sensor sees
+APPROACH_REACH = 0.7  # m from a navigable cell to the SP region it serves
+REACH_TOLERANCE = 0.2  # m: a navigation goal counts reached this close
+APPROACH_EXTENSION = 0.385  # the arm may need at most this extension to place
+PLACE_CLEARANCE = 0.15  # the grasp centre goes this far above the point
+SLAB_TOLERANCE = 0.03  # neighbouring cells within this height form one slab
+SLAB_RESOLUTION = 0.03
+MIN_SLAB_POINTS = 20
+MAX_SURFACE_HEIGHT = 0.95
+SLAB_RANGE = 1.2  # m from the base: farther SP points are not place candidates
 
 
-@dataclass(frozen=True)
-class PolicyConfig:
-    explore_steps: int = 250
-    max_steps: int = 600  # per episode, all phases
-    max_seconds: float = 300.0  # per episode, wall clock
-    sensor_range: float = 3.5
-    approach_reach: float = 0.7  # m from a navigable cell to the SP region it serves
-    reach_tolerance: float = 0.2  # m: a navigation goal counts reached this close
-    approach_extension: float = 0.385  # the arm may need at most this extension to place
-    place_clearance: float = 0.15  # the grasp centre goes this far above the point
-    slab_tolerance: float = 0.03  # neighbouring cells within this height form one slab
-    slab_resolution: float = 0.03
-    min_slab_points: int = 20
-    max_surface_height: float = 0.95
-    slab_range: float = 1.2  # m from the base: farther SP points are not place candidates
+class PolicyConfig(Params):
+    """The episode's limits (an embodied recipe's `policy:`)."""
+
+    explore_steps: int = Field(250, ge=0, description="frontier-exploration steps before navigating")
+    max_steps: int = Field(600, ge=1, description="step limit per episode (all phases)")
+    max_seconds: float = Field(300.0, gt=0, description="wall-clock limit per episode, s")
 
 
 @dataclass
@@ -134,7 +137,7 @@ class PlacePolicy:
         self.sp_height = np.zeros(grid.shape)  # sum of heights, divided by the count when read
         self.known = np.zeros(grid.shape, np.int8)
         self.component = grid.component_of(env.base[:2])
-        self.sensor = exploration.RangeSensor(self._hfov_deg(), config.sensor_range)
+        self.sensor = exploration.RangeSensor(self._hfov_deg(), SENSOR_RANGE)
         self.frames: list[tuple[np.ndarray, np.ndarray]] = []
         self.reached = False
         self.cloud: list[np.ndarray] = []  # per frame, its placeable SP points
@@ -175,7 +178,7 @@ class PlacePolicy:
         mask = np.asarray(self.predict(obs, self.env), bool) & (obs.depth_m > 0)
         points = back_project(obs.depth_m, obs.K, obs.camera_pose, mask)
         height = points[:, 2] - self.env.grid.floor_z
-        self.too_high += int((height > self.config.max_surface_height).sum())
+        self.too_high += int((height > MAX_SURFACE_HEIGHT).sum())
         points = points[self._placeable(height)]
         cells = self.env.grid.world_to_cell(points[:, :2])
         inside = self.env.grid.in_bounds(cells)
@@ -226,7 +229,7 @@ class PlacePolicy:
             raise _Stop(
                 NAVIGATION,
                 f"no SP prediction the arm reaches: the {self.too_high} SP points seen higher than "
-                f"{self.config.max_surface_height} m above the floor are beyond the lift",
+                f"{MAX_SURFACE_HEIGHT} m above the floor are beyond the lift",
             )
         if n == 0:
             raise _Stop(NAVIGATION, "no SP prediction seen while exploring")
@@ -234,7 +237,7 @@ class PlacePolicy:
         region = labels == 1 + int(np.argmax(weights))
         grid = self.env.grid
         distance = ndimage.distance_transform_edt(~region) * grid.resolution
-        goals = np.argwhere(self.component & (distance <= self.config.approach_reach))
+        goals = np.argwhere(self.component & (distance <= APPROACH_REACH))
         if len(goals) == 0:
             raise _Stop(NAVIGATION, "the largest SP region is out of reach of the navigable floor")
         return goals
@@ -244,7 +247,7 @@ class PlacePolicy:
         while True:
             here = grid.world_to_cell(self.env.base[:2])
             distances = np.linalg.norm(grid.cell_to_world(goal_cells) - self.env.base[:2], axis=1)
-            if distances.min() <= self.config.reach_tolerance:
+            if distances.min() <= REACH_TOLERANCE:
                 self.reached = True
                 return
             if np.isinf(_distance_field(self.component, goal_cells)[tuple(here)]):
@@ -281,7 +284,7 @@ class PlacePolicy:
         slab = self._find_slab()
         centre = slab.point(slab.centre)
         self._check_on_valid_receptacle(centre)
-        height = centre[2] + max(self.config.place_clearance, self.env.obj.size[2] / 2 + 0.02)
+        height = centre[2] + max(PLACE_CLEARANCE, self.env.obj.size[2] / 2 + 0.02)
         low, high = self.env.kin.limits["joint_lift"]
         if not low <= self.env.kin.lift_for(height) <= high:
             raise _Stop(PLACE, f"no IK solution: the lift cannot hold the object at {height:.2f} m")
@@ -306,7 +309,7 @@ class PlacePolicy:
         base (this frame or earlier ones: the voxel map); their largest flat slab."""
         for _ in range(round(360 / TURN_STEP_DEG) + 1):
             points = np.unique(np.vstack(self.cloud), axis=0)
-            near = np.linalg.norm(points[:, :2] - self.env.base[:2], axis=1) <= self.config.slab_range
+            near = np.linalg.norm(points[:, :2] - self.env.base[:2], axis=1) <= SLAB_RANGE
             slab = self._largest_slab(points[near])
             if slab is not None:
                 return slab
@@ -316,12 +319,12 @@ class PlacePolicy:
     def _placeable(self, height: np.ndarray) -> np.ndarray:
         """The height filter: SP points the lift reaches, off the floor unless the floor is valid."""
         floor_ok = LABEL_FLOOR in valid_labels(self.env.spec, self.env.category)
-        return (height > (-0.02 if floor_ok else 0.1)) & (height <= self.config.max_surface_height)
+        return (height > (-0.02 if floor_ok else 0.1)) & (height <= MAX_SURFACE_HEIGHT)
 
     def _largest_slab(self, points: np.ndarray) -> Slab | None:
-        if len(points) < self.config.min_slab_points:
+        if len(points) < MIN_SLAB_POINTS:
             return None
-        res = self.config.slab_resolution
+        res = SLAB_RESOLUTION
         cells = np.floor(points[:, :2] / res).astype(int)
         lo = cells.min(axis=0)
         cells -= lo
@@ -332,7 +335,7 @@ class PlacePolicy:
         # approximated by cutting the heights into levels at gaps larger than it
         filled = ~np.isnan(height)
         z = np.sort(height[filled])
-        cuts = z[1:][np.diff(z) > self.config.slab_tolerance]
+        cuts = z[1:][np.diff(z) > SLAB_TOLERANCE]
         level = np.digitize(np.nan_to_num(height), cuts)
         best, best_size = None, 0
         for lv in np.unique(level[filled]):
@@ -391,7 +394,7 @@ class PlacePolicy:
         order = np.argsort(distance)
         spots = [cells[order[0]]]
         for i in order[1:]:
-            if distance[i] > self.config.slab_range or len(spots) == APPROACH_TRIES:
+            if distance[i] > SLAB_RANGE or len(spots) == APPROACH_TRIES:
                 break
             world = grid.cell_to_world(np.array(spots))
             if np.linalg.norm(world - grid.cell_to_world(cells[i]), axis=1).min() >= 0.3:
@@ -419,7 +422,7 @@ class PlacePolicy:
         """Of the 12 headings turns reach from here, the one whose arm (extended 0 to
         approach_extension) puts the grasp centre, at `height`, deepest inside the slab on a
         clear way; what blocked the others is added to `blocked`."""
-        kin, extensions = self.env.kin, np.arange(0.0, self.config.approach_extension + 1e-9, 0.01)
+        kin, extensions = self.env.kin, np.arange(0.0, APPROACH_EXTENSION + 1e-9, 0.01)
         candidates = []
         for turns in range(-5, 7):
             base = self.env.base + [0.0, 0.0, np.deg2rad(turns * TURN_STEP_DEG)]

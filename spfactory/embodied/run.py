@@ -32,7 +32,7 @@ from spfactory.embodied.policy import (
     PolicyConfig,
     Predictor,
 )
-from spfactory.embodied.predictors import check_predictor, make_predictor
+from spfactory.embodied.predictors import make_predictor, predictor_names, predictor_union
 from spfactory.sim.catalog import OBJECT_CATEGORIES
 from spfactory.sim.rooms.generate import generate_scene
 from spfactory.sim.rooms.homes import generate_home
@@ -57,20 +57,6 @@ class ScenesConfig(Params):
     )
 
 
-class EnvParams(Params):
-    width: int = Field(640, ge=32, le=2048, description="head camera width, pixels")
-    height: int = Field(480, ge=32, le=2048, description="head camera height, pixels")
-    fov_deg: float = Field(42.0, gt=5, lt=170, description="head camera vertical field of view, degrees")
-    arm_step: float = Field(0.1, ge=0.02, le=0.1, description="lift / extension per continuous step, m")
-    joint_step: float = Field(0.1, ge=0.02, le=0.1, description="wrist / head joint per continuous step, rad")
-
-
-class PolicyParams(Params):
-    explore_steps: int = Field(250, ge=0, description="frontier-exploration steps before navigating")
-    max_steps: int = Field(600, ge=1, description="step limit per episode")
-    max_seconds: float = Field(300.0, gt=0, description="wall-clock limit per episode, s")
-
-
 class EmbodiedRecipe(Params):
     """An embodied evaluation recipe (`spfactory eval-embodied`)."""
 
@@ -79,8 +65,9 @@ class EmbodiedRecipe(Params):
     output: str = Field(description="report folder: report.md, report.json, episode GIFs")
     seed: int = Field(0, description="draws the scenes, held objects and start poses")
     categories: list[str] = Field(min_length=1, description="object categories the robot may hold")
-    predictor: dict[str, Any] = Field(
+    predictor: predictor_union() = Field(
         {"method": "oracle"},
+        validate_default=True,
         description="SP predictor: {method: oracle} (the simulator's true mask) or an eval method with its "
         "params, e.g. {method: clip_unet, checkpoint: out/train-sim-demo/model} or {method: surfaces}",
     )
@@ -90,16 +77,15 @@ class EmbodiedRecipe(Params):
         2, ge=0, description="videos (MP4 and GIF) of the head camera beside the SP map for the first episodes"
     )
     scenes: ScenesConfig = ScenesConfig()
-    env: EnvParams = EnvParams()
-    policy: PolicyParams = PolicyParams()
+    env: EnvConfig = EnvConfig()
+    policy: PolicyConfig = PolicyConfig()
 
 
 def load_embodied_recipe(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> EmbodiedRecipe:
-    recipe = validate_model(EmbodiedRecipe, read_recipe_yaml(path, overrides), str(path))
+    recipe = validate_model(EmbodiedRecipe, read_recipe_yaml(path, overrides), str(path), tags=predictor_names())
     unknown = sorted(set(recipe.categories) - set(OBJECT_CATEGORIES))
     if unknown:
         raise RecipeError(f"{path}: categories: no such object category {', '.join(unknown)}")
-    check_predictor(recipe.predictor)
     if recipe.scenes.source is not None:
         scene_ids(recipe)  # a bad source (no folder, no scene file) fails here, before any episode
     return recipe
@@ -167,12 +153,12 @@ def predictor(recipe: EmbodiedRecipe) -> Predictor:
     from spfactory.eval.methods import EvalError
     from spfactory.model import ModelError
 
-    key = json.dumps(recipe.predictor, sort_keys=True)
+    key = recipe.predictor.model_dump_json()
     if key not in _predictors:
         try:
             _predictors[key] = make_predictor(recipe.predictor)
         except (EvalError, ModelError, OSError) as err:
-            raise RecipeError(f"predictor ({recipe.predictor['method']}): {err}") from None
+            raise RecipeError(f"predictor ({recipe.predictor.method}): {err}") from None
     return _predictors[key]
 
 
@@ -192,10 +178,10 @@ def run_episode(recipe: EmbodiedRecipe, index: int, record: bool = False) -> dic
         row["category"] = obj.category
         spec = _movable(spec, obj)
         _kinematics = _kinematics or StretchKinematics()
-        env = StretchEnv(spec, obj.id, EnvConfig(**recipe.env.model_dump()), _kinematics)
+        env = StretchEnv(spec, obj.id, recipe.env, _kinematics)
         x, y = env.grid.random_navigable_point(rng)
         env.reset(x, y, float(rng.uniform(-np.pi, np.pi)))
-        policy = PlacePolicy(env, predictor(recipe), PolicyConfig(**recipe.policy.model_dump()), record)
+        policy = PlacePolicy(env, predictor(recipe), recipe.policy, record)
         result = policy.run()
         row.update({f"{k}_seconds": round(v, 3) for k, v in env.timings.items()}, renders=env.renders)
         env.world.close()
@@ -215,8 +201,11 @@ def run_episode(recipe: EmbodiedRecipe, index: int, record: bool = False) -> dic
     return row
 
 
-def _worker(args: tuple[EmbodiedRecipe, int]) -> dict:
-    recipe, index = args
+def _worker(args: tuple[str, int]) -> dict:
+    """One episode in a worker process, handed the recipe as JSON (its component unions are built at
+    run time, so their models do not pickle)."""
+    text, index = args
+    recipe = EmbodiedRecipe.model_validate_json(text)
     return run_episode(recipe, index, record=index < recipe.videos)
 
 
@@ -228,7 +217,7 @@ def evaluate_embodied(recipe: EmbodiedRecipe) -> dict:
     predictor(recipe)  # one that cannot be built stops the run here, before any episode
     out = Path(recipe.output)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [(recipe, i) for i in range(recipe.episodes)]
+    jobs = [(recipe.model_dump_json(), i) for i in range(recipe.episodes)]
     start = time.perf_counter()
     if recipe.workers == 1:
         rows = [_worker(job) for job in jobs]
@@ -265,7 +254,7 @@ def summarise(rows: list[dict], seconds: float) -> dict:
 def markdown(recipe: EmbodiedRecipe, summary: dict, rows: list[dict]) -> str:
     f = summary["failures"]
     lines = [
-        f"# {recipe.name}: embodied placement (SP predictor: {recipe.predictor['method']})",
+        f"# {recipe.name}: embodied placement (SP predictor: {recipe.predictor.method})",
         "",
         f"{summary['episodes']} episodes in {summary['seconds']} s; mean {summary['mean_steps']:.0f} steps per "
         f"episode, {summary['steps_per_second']:.1f} steps/s per process ("

@@ -4,8 +4,8 @@ from spfactory.eval import evaluate, load_eval_recipe
 report = evaluate(load_eval_recipe("recipes/eval-sim.yaml"))
 """
 
-from spfactory.eval.methods import EvalError
-from spfactory.eval.recipe import EvalRecipe, load_eval_recipe
-from spfactory.eval.report import evaluate
+from spfactory.core.lazy import lazy_attributes
 
-__all__ = ["EvalError", "EvalRecipe", "evaluate", "load_eval_recipe"]
+_HOMES = {"EvalError": "methods", "EvalRecipe": "recipe", "evaluate": "report", "load_eval_recipe": "recipe"}
+__all__ = list(_HOMES)
+__getattr__ = lazy_attributes(__name__, _HOMES)

@@ -1,8 +1,8 @@
 """SP methods to evaluate: CLIP-UNet checkpoints and the paper's baselines.
 
-Each method turns a list of decoded samples (`spfactory.data` dicts) into one binary mask per
-sample, at the sample's resolution. Its recipe entry (`methods:` in an eval recipe) is its
-Params, picked by `method:`.
+Each method is a class registered with `@register("method")`: it turns a list of decoded samples
+(`spfactory.data` dicts) into one binary mask per sample, at the sample's resolution. Its recipe
+entry (`methods:` in an eval recipe) is its Params, picked by `method:` (its name).
 
 - clip_unet:       a checkpoint folder written by `spfactory train`; sigmoid > threshold.
 - prior_detector:  receptacle priors (appendix Table 6, or Table 5) + a detector of receptacles:
@@ -20,75 +20,98 @@ from __future__ import annotations
 
 import os
 from concurrent.futures import ThreadPoolExecutor
-from typing import Literal
+from typing import TYPE_CHECKING, ClassVar, Literal
 
 import numpy as np
-import torch
-import torch.nn.functional as F
 from pydantic import Field
 
+from spfactory.core.errors import UserError
 from spfactory.core.recipe import Params
+from spfactory.core.registry import register
 from spfactory.data.targets import target_of
+from spfactory.eval.metrics import upward_surface
 from spfactory.eval.priors import TABLES, PriorTable, canonical, valid_receptacles
 from spfactory.eval.vlm import ChatClient, VLMError, boxes_to_mask, parse_boxes, prompt_for
+
+if TYPE_CHECKING:
+    import torch
 
 Device = Literal["auto", "cpu", "cuda"]
 
 
-class EvalError(RuntimeError):
+class EvalError(UserError, RuntimeError):
     """An evaluation that cannot run; the message says what to change."""
 
 
-def upward_surface(sample: dict) -> np.ndarray | None:
-    """The upward-facing-surface mask: the renderer's `surface.png`, else from depth and the camera."""
-    if sample.get("surface") is not None:
-        return np.asarray(sample["surface"], bool)
-    camera = sample.get("camera")
-    if sample.get("depth") is not None and camera is not None:
-        from spfactory.eval.metrics import upward_surface_from_depth
+class MethodParams(Params):
+    label: str | None = Field(None, description="the report's name for this method")
 
-        return upward_surface_from_depth(sample["depth"], camera["K"], camera.get("world_from_camera"))
-    return None
+
+class Method:
+    """An SP method: decoded samples in, one bool mask per sample (at the sample's resolution) out."""
+
+    name: ClassVar[str]  # its `method:` in a recipe
+    Params: ClassVar[type[MethodParams]] = MethodParams
+    default_label: str  # the report's name for it unless the recipe gives a `label`
+
+    def __init__(self, params: MethodParams):
+        self.params = params
+
+    @property
+    def label(self) -> str:
+        return self.params.label or self.default_label
+
+    def predict(self, samples: list[dict]) -> list[np.ndarray]:
+        raise NotImplementedError
 
 
 def _device(device: Device) -> str:
+    import torch
+
     return "cuda" if device == "cuda" or (device == "auto" and torch.cuda.is_available()) else "cpu"
 
 
 # --- CLIP-UNet --------------------------------------------------------------------------------
 
 
-class ClipUNetParams(Params):
+class ClipUNetParams(MethodParams):
     checkpoint: str = Field(description="a model folder written by spfactory train (e.g. out/train-sim/model)")
     threshold: float = Field(0.5, gt=0, lt=1, description="a pixel is predicted where sigmoid(logit) > threshold")
     batch_size: int = Field(16, ge=1, description="images per forward pass")
     device: Device = Field("auto", description="auto (CUDA when available), cpu or cuda")
-    label: str | None = Field(None, description="the report's name for this method")
 
 
-class ClipUNet:
+@register("method")
+class ClipUNet(Method):
+    """A model folder written by `spfactory train`; a pixel is predicted where sigmoid(logit) > threshold."""
+
+    name = "clip_unet"
+    Params = ClipUNetParams
     default_label = "CLIP-UNet"
 
     def __init__(self, params: ClipUNetParams):
         from spfactory.model import from_pretrained
 
-        self.params = params
+        super().__init__(params)
         self.device = _device(params.device)
         self.model = from_pretrained(params.checkpoint, device=self.device).eval()
         self.size = self.model.config.input_size
 
-    @torch.no_grad()
     def logits(self, images: list[np.ndarray], categories: list[str]) -> list[np.ndarray]:
         """Per image: logits at the image's own resolution (the model runs at its input size, or
         at each image's size when it has none: then only images of one size share a batch)."""
+        import torch
+        import torch.nn.functional as F
+
         out = []
-        for chunk in self._chunks(images):
-            size = self.size or list(images[chunk[0]].shape[:2])
-            batch = torch.stack([_tensor(images[i], size) for i in chunk]).to(self.device)
-            logits = self.model(batch, [categories[i] for i in chunk]).float()
-            for i, logit in zip(chunk, logits):
-                full = F.interpolate(logit[None], size=images[i].shape[:2], mode="bilinear")[0, 0]
-                out.append(full.cpu().numpy())
+        with torch.no_grad():
+            for chunk in self._chunks(images):
+                size = self.size or list(images[chunk[0]].shape[:2])
+                batch = torch.stack([_tensor(images[i], size) for i in chunk]).to(self.device)
+                logits = self.model(batch, [categories[i] for i in chunk]).float()
+                for i, logit in zip(chunk, logits):
+                    full = F.interpolate(logit[None], size=images[i].shape[:2], mode="bilinear")[0, 0]
+                    out.append(full.cpu().numpy())
         return out
 
     def _chunks(self, images: list[np.ndarray]) -> list[list[int]]:
@@ -110,6 +133,9 @@ class ClipUNet:
 
 
 def _tensor(image: np.ndarray, size: list[int]) -> torch.Tensor:
+    import torch
+    import torch.nn.functional as F
+
     tensor = torch.from_numpy(np.require(image, requirements=["C", "W"])).permute(2, 0, 1).float().div_(255)
     if list(tensor.shape[-2:]) != list(size):
         tensor = F.interpolate(tensor[None], size=tuple(size), mode="bilinear", antialias=True)[0]
@@ -119,7 +145,7 @@ def _tensor(image: np.ndarray, size: list[int]) -> torch.Tensor:
 # --- Prior + Detector -------------------------------------------------------------------------
 
 
-class PriorDetectorParams(Params):
+class PriorDetectorParams(MethodParams):
     priors: PriorTable = Field("table6", description="table6: the LLM priors of the paper's baseline; table5")
     detector: Literal["oracle", "owlv2", "owlvit", "grounding-dino"] = Field(
         "oracle",
@@ -129,12 +155,18 @@ class PriorDetectorParams(Params):
     score_threshold: float = Field(0.3, ge=0, le=1, description="detector: keep boxes scoring above this")
     surfaces_only: bool = Field(True, description="restrict the mask to upward-facing surfaces where known")
     device: Device = Field("auto", description="detector: auto, cpu or cuda")
-    label: str | None = Field(None, description="the report's name for this method")
 
 
-class PriorDetector:
+@register("method")
+class PriorDetector(Method):
+    """Receptacle priors (appendix Table 6 or 5) + a receptacle detector: the union of the detected
+    receptacles the prior lists for the object's category, on upward-facing surfaces where known."""
+
+    name = "prior_detector"
+    Params = PriorDetectorParams
+
     def __init__(self, params: PriorDetectorParams):
-        self.params = params
+        super().__init__(params)
         self.default_label = f"Prior+Detector ({params.detector}, {params.priors})"
         self.detector = None if params.detector == "oracle" else self._detector()
 
@@ -196,7 +228,7 @@ def _labelled_receptacles(sample: dict) -> list[tuple[str, np.ndarray]]:
 # --- VLM boxes --------------------------------------------------------------------------------
 
 
-class VLMParams(Params):
+class VLMParams(MethodParams):
     prompt: Literal["llava", "gpt4v"] = Field(description="which appendix prompt: llava (one box) or gpt4v (boxes)")
     base_url: str | None = Field(
         None, description="API base, e.g. http://localhost:8000/v1 (default: $OPENAI_BASE_URL)"
@@ -208,12 +240,17 @@ class VLMParams(Params):
     retries: int = Field(2, ge=0, description="retries after connection errors, HTTP 429 and 5xx")
     max_tokens: int = Field(300, ge=1, description="longest answer")
     concurrency: int = Field(4, ge=1, description="requests in flight at once")
-    label: str | None = Field(None, description="the report's name for this method")
 
 
-class VLMBoxes:
+@register("method")
+class VLMBoxes(Method):
+    """The LLaVA or GPT-4V prompt through an OpenAI-compatible chat API; the answer's boxes -> mask."""
+
+    name = "vlm"
+    Params = VLMParams
+
     def __init__(self, params: VLMParams):
-        self.params = params
+        super().__init__(params)
         base_url = params.base_url or os.environ.get("OPENAI_BASE_URL")
         model = params.model or os.environ.get("OPENAI_MODEL")
         if not base_url or not model:
@@ -262,28 +299,33 @@ class VLMBoxes:
 # --- trivial ----------------------------------------------------------------------------------
 
 
-class TrivialParams(Params):
-    label: str | None = Field(None, description="the report's name for this method")
+@register("method")
+class Empty(Method):
+    """Nothing."""
 
-
-class Empty:
+    name = "empty"
     default_label = "Empty"
-
-    def __init__(self, params: TrivialParams):
-        self.params = params
 
     def predict(self, samples: list[dict]) -> list[np.ndarray]:
         return [np.zeros(s["image"].shape[:2], bool) for s in samples]
 
 
-class Full(Empty):
+@register("method")
+class Full(Method):
+    """The whole image."""
+
+    name = "full"
     default_label = "Full image"
 
     def predict(self, samples: list[dict]) -> list[np.ndarray]:
         return [np.ones(s["image"].shape[:2], bool) for s in samples]
 
 
-class Surfaces(Empty):
+@register("method")
+class Surfaces(Method):
+    """Every upward-facing pixel."""
+
+    name = "surfaces"
     default_label = "All upward surfaces"
 
     def predict(self, samples: list[dict]) -> list[np.ndarray]:
@@ -298,30 +340,32 @@ class Surfaces(Empty):
         return out
 
 
-class Target(Empty):
-    """The scored target as the prediction: whatever the metrics do, it must score TrP 100."""
+@register("method")
+class Target(Method):
+    """The scored target as the prediction (`target_of(sample, "object")`): the metrics' self-check,
+    which every eval report shows first; whatever the metrics do, it must score TrP 100."""
 
+    name = "target"
     default_label = "Ground truth (the target as prediction)"
 
     def predict(self, samples: list[dict]) -> list[np.ndarray]:
         return [target_of(s, "object") for s in samples]
 
 
-class CentreParams(Params):
+class CentreParams(MethodParams):
     fraction: float = Field(0.1, gt=0, le=1, description="the ellipse's share of the image")
-    label: str | None = Field(None, description="the report's name for this method")
 
 
-class Centre:
+@register("method")
+class Centre(Method):
     """A centred ellipse with the image's aspect: what a model that only learned where polar
     views put the object (in the middle) would predict. It measures the viewpoint bias. Its size
     is the recipe's `fraction` (5% in recipes/eval-sim*.yaml), fixed in advance: nothing here or in
     the report tunes it on the evaluated data."""
 
+    name = "centre"
+    Params = CentreParams
     default_label = "Centre ellipse"
-
-    def __init__(self, params: CentreParams):
-        self.params = params
 
     def predict(self, samples: list[dict]) -> list[np.ndarray]:
         out = []
@@ -335,23 +379,4 @@ class Centre:
         return out
 
 
-# method name -> (its Params, its class)
-METHODS = {
-    "clip_unet": (ClipUNetParams, ClipUNet),
-    "prior_detector": (PriorDetectorParams, PriorDetector),
-    "vlm": (VLMParams, VLMBoxes),
-    "empty": (TrivialParams, Empty),
-    "full": (TrivialParams, Full),
-    "surfaces": (TrivialParams, Surfaces),
-    "centre": (CentreParams, Centre),
-    "target": (TrivialParams, Target),
-}
 GROUND_TRUTH = "target"  # the method every report starts with (spfactory/eval/report.py)
-
-
-def build_method(params) -> object:
-    return METHODS[params.method][1](params)
-
-
-def method_label(method, params) -> str:
-    return params.label or method.default_label

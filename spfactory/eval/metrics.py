@@ -29,14 +29,26 @@ Where this differs from the paper's public code (seeing_unseen/trainer/metrics.p
 - its upward-surface mask comes from depth normals with a wrong focal length; here it comes
   from the renderer's normals (`surface.png`) or from depth with the camera's true intrinsics;
 - it averages per-batch means (unequal batches weigh samples unequally); here per-sample values
-  are averaged over samples."""
+  are averaged over samples.
+
+Each metric of the report is a class registered with `@register("metric")`: its column, its
+header and how it scores one `Scoring` (a prediction against a sample). Adding one is one class
+here; the report's columns, headers and footnote follow."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
+from typing import TYPE_CHECKING
 
-import cv2
 import numpy as np
+
+from spfactory.core import registry
+from spfactory.data.targets import target_of
+from spfactory.eval.priors import canonical, has_receptacles, valid_receptacles
+
+if TYPE_CHECKING:
+    from spfactory.eval.recipe import MetricsConfig
 
 MIN_COMPONENT_FRACTION = 0.005
 IOT_THRESHOLD = 0.5
@@ -63,6 +75,8 @@ class SemanticScore:
 
 def _areas(mask: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
     """8-connected components: (count with the background, label image, area of each label)."""
+    import cv2
+
     count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
     return count, labels, stats[:, cv2.CC_STAT_AREA]
 
@@ -188,7 +202,145 @@ def upward_surface_from_depth(
     valid = (z > 0) & (length > 0)
     valid[:, [0, -1]] = False
     valid[[0, -1], :] = False
+    import cv2
+
     # a neighbour with no depth makes the normal meaningless
     holes = z <= 0
     near_hole = cv2.dilate(holes.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
     return valid & ~near_hole & (cosine > up_cosine)
+
+
+def upward_surface(sample: dict) -> np.ndarray | None:
+    """The upward-facing-surface mask: the renderer's `surface.png`, else from depth and the camera."""
+    if sample.get("surface") is not None:
+        return np.asarray(sample["surface"], bool)
+    camera = sample.get("camera")
+    if sample.get("depth") is not None and camera is not None:
+        return upward_surface_from_depth(sample["depth"], camera["K"], camera.get("world_from_camera"))
+    return None
+
+
+# --- the report's metrics ------------------------------------------------------------------------
+
+
+class Scoring:
+    """One prediction against one sample's SP target `target_of(sample, "object")` (see
+    spfactory/eval/report.py): what the metrics read, each part computed once."""
+
+    def __init__(self, prediction: np.ndarray, sample: dict, config: MetricsConfig):
+        self.prediction, self.sample, self.config = prediction, sample, config
+
+    @cached_property
+    def target(self) -> np.ndarray:
+        return target_of(self.sample, "object")
+
+    @cached_property
+    def pixels(self) -> PixelScore:
+        return pixel_score(self.prediction, self.target)
+
+    @cached_property
+    def target_precision(self) -> SemanticScore:
+        smallest = min_component_pixels(self.target, self.config.min_component)
+        labels = self.target.astype(np.int32)
+        return semantic_score(self.prediction, labels, iot_threshold=self.config.iot_threshold, min_pixels=smallest)
+
+    @cached_property
+    def receptacles(self) -> SemanticScore | None:
+        """A restricted to upward-facing surfaces against the valid receptacles' instance map, there;
+        None for categories with no valid receptacle and samples with no receptacle labels."""
+        sample, table = self.sample, self.config.receptacles
+        surface = upward_surface(sample)
+        if surface is None or sample.get("receptacle_ids") is None or not has_receptacles(sample["category"], table):
+            return None
+        valid = valid_receptacles(sample["category"], table)
+        ids = {r["id"] for r in sample["receptacles"] if canonical(r["category"]) in valid}
+        labels = receptacle_surface_map(sample["receptacle_ids"], surface, ids)
+        # components of A on upward surfaces are compared with the target restricted the same way
+        smallest = min_component_pixels(self.target & surface, self.config.min_component)
+        return semantic_score(
+            self.prediction & surface, labels, iot_threshold=self.config.iot_threshold, min_pixels=smallest
+        )
+
+
+class Metric:
+    """A column of the eval report: `score` gives one sample's value in [0, 1], None where undefined."""
+
+    name: str  # the key in report.json
+    header: str  # the report's column header
+    column: int  # where the report shows it, left to right
+    defined_for: str | None = None  # the footnote: the samples it is defined for (None: every sample)
+    by_group: bool = False  # also shown per kind of view and per category
+
+    @staticmethod
+    def score(scoring: Scoring) -> float | None:
+        raise NotImplementedError
+
+
+def report_metrics() -> list[type[Metric]]:
+    """The registered metrics in the report's column order."""
+    return sorted(registry.components("metric").values(), key=lambda metric: (metric.column, metric.name))
+
+
+@registry.register("metric")
+class TargetPrecision(Metric):
+    name, header, column, by_group = "trp", "TrP", 0, True
+
+    @staticmethod
+    def score(scoring: Scoring) -> float | None:
+        return scoring.target_precision.precision
+
+
+@registry.register("metric")
+class ReceptacleSurfacePrecision(Metric):
+    name, header, column, by_group = "rsp", "RSP", 1, True
+    defined_for = "categories with valid receptacles"
+
+    @staticmethod
+    def score(scoring: Scoring) -> float | None:
+        return None if scoring.receptacles is None else scoring.receptacles.precision
+
+
+@registry.register("metric")
+class ReceptacleSurfaceRecall(Metric):
+    name, header, column, by_group = "rsr", "RSR", 2, True
+    defined_for = "a valid receptacle surface in view"
+
+    @staticmethod
+    def score(scoring: Scoring) -> float | None:
+        return None if scoring.receptacles is None else scoring.receptacles.recall
+
+
+@registry.register("metric")
+class IoU(Metric):
+    name, header, column = "iou", "IoU", 3
+
+    @staticmethod
+    def score(scoring: Scoring) -> float | None:
+        return scoring.pixels.iou
+
+
+@registry.register("metric")
+class Dice(Metric):
+    name, header, column = "dice", "Dice", 4
+
+    @staticmethod
+    def score(scoring: Scoring) -> float | None:
+        return scoring.pixels.dice
+
+
+@registry.register("metric")
+class PixelPrecision(Metric):
+    name, header, column = "precision", "Precision", 5
+
+    @staticmethod
+    def score(scoring: Scoring) -> float | None:
+        return scoring.pixels.precision
+
+
+@registry.register("metric")
+class PixelRecall(Metric):
+    name, header, column = "recall", "Recall", 6
+
+    @staticmethod
+    def score(scoring: Scoring) -> float | None:
+        return scoring.pixels.recall

@@ -3,12 +3,19 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union
+from typing import Any
 
-from pydantic import Field, create_model
+from pydantic import Field
 
-from spfactory.core.recipe import Params, RecipeError, apply_override, read_recipe_yaml, validate_model
-from spfactory.eval.methods import METHODS
+from spfactory.core import registry
+from spfactory.core.recipe import (
+    Params,
+    RecipeError,
+    apply_override,
+    component_union,
+    read_recipe_yaml,
+    validate_model,
+)
 from spfactory.eval.metrics import IOT_THRESHOLD, MIN_COMPONENT_FRACTION
 from spfactory.eval.priors import PriorTable
 
@@ -46,16 +53,8 @@ class CategorySwapConfig(Params):
     )
 
 
-# method name -> its recipe entry's model (the method's Params plus `method: name`)
-METHOD_ENTRIES = {
-    name: create_model(f"{name}_method", __base__=params, method=(Literal[name], ...))
-    for name, (params, _) in METHODS.items()
-}
-
-
-def _method_union():
-    members = tuple(METHOD_ENTRIES.values())
-    return Annotated[Union[members], Field(discriminator="method")]  # noqa: UP007 (built at run time)
+# a `methods:` entry: any registered method's Params, picked by `method: <its name>`
+MethodEntry = component_union("method", "method")
 
 
 class EvalRecipe(Params):
@@ -79,7 +78,7 @@ class EvalRecipe(Params):
         "(<method>/<key>.png, 255 = the object could go here; lossless PNG) to output/predictions/, "
         "with samples.jsonl listing the samples: the input of `spfactory study create`",
     )
-    methods: list[_method_union()] = Field(min_length=1, description="the methods to compare, one row each")
+    methods: list[MethodEntry] = Field(min_length=1, description="the methods to compare, one row each")
 
 
 def load_eval_recipe(
@@ -88,14 +87,15 @@ def load_eval_recipe(
     """The recipe; with `methods`, only its methods of those kinds, plus a default entry for a kind
     it lacks (fine for the baselines; clip_unet then needs --set methods.N.checkpoint=...)."""
     raw = read_recipe_yaml(path)
+    known = registry.components("method")
     if methods:
-        unknown = sorted(set(methods) - set(METHODS))
+        unknown = sorted(set(methods) - set(known))
         if unknown:
-            raise RecipeError(f"--method {', '.join(unknown)}: no such method; the methods: {', '.join(METHODS)}")
+            raise RecipeError(f"--method {', '.join(unknown)}: no such method; the methods: {', '.join(known)}")
         listed: list[Any] = raw.get("methods") or []
         kept = [m for m in listed if isinstance(m, dict) and m.get("method") in methods]
         present = {m["method"] for m in kept}
         raw["methods"] = kept + [{"method": name} for name in methods if name not in present]
     for assignment in overrides:  # after the selection, so --set can reach a method --method added
         apply_override(raw, assignment)
-    return validate_model(EvalRecipe, raw, str(path), tags=frozenset(METHODS))
+    return validate_model(EvalRecipe, raw, str(path), tags=frozenset(known))

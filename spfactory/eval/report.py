@@ -29,33 +29,19 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from pydantic import TypeAdapter
 
+from spfactory.core import registry
 from spfactory.data import SPDataset
 from spfactory.data.targets import target_of
-from spfactory.eval.methods import GROUND_TRUTH, EvalError, build_method, method_label, upward_surface
-from spfactory.eval.metrics import (
-    mask_change,
-    min_component_pixels,
-    pixel_score,
-    receptacle_surface_map,
-    semantic_score,
-)
+from spfactory.eval.methods import GROUND_TRUTH, EvalError
+from spfactory.eval.metrics import Scoring, mask_change, report_metrics
 from spfactory.eval.predictions import PredictionWriter
-from spfactory.eval.priors import canonical, has_receptacles, valid_receptacles
-from spfactory.eval.recipe import METHOD_ENTRIES, EvalRecipe, MetricsConfig
+from spfactory.eval.priors import valid_receptacles
+from spfactory.eval.recipe import EvalRecipe, MethodEntry, MetricsConfig
 from spfactory.sim.catalog import OBJECT_CATEGORIES
 from spfactory.train.data import Samples, Skipped
 
-COLUMNS = ("trp", "rsp", "rsr", "iou", "dice", "precision", "recall")
-HEADERS = {
-    "trp": "TrP",
-    "rsp": "RSP",
-    "rsr": "RSR",
-    "iou": "IoU",
-    "dice": "Dice",
-    "precision": "Precision",
-    "recall": "Recall",
-}
 BATCH = 32
 PREDICTION_COLOUR = np.array([40, 220, 255])  # cyan
 TARGET_COLOUR = np.array([255, 40, 40])  # red, as in spfactory show
@@ -66,33 +52,9 @@ SWAP_PICTURES = 3  # samples drawn in category_swap.png
 
 
 def score_sample(prediction: np.ndarray, sample: dict, metrics: MetricsConfig) -> dict[str, float | None]:
-    """Every column for one sample (None where it is not defined)."""
-    target = target_of(sample, "object")
-    threshold = metrics.iot_threshold
-    smallest = min_component_pixels(target, metrics.min_component)
-    trp = semantic_score(prediction, target.astype(np.int32), iot_threshold=threshold, min_pixels=smallest)
-    pixels = pixel_score(prediction, target)
-    row: dict[str, float | None] = {
-        "trp": trp.precision,
-        "rsp": None,
-        "rsr": None,
-        "iou": pixels.iou,
-        "dice": pixels.dice,
-        "precision": pixels.precision,
-        "recall": pixels.recall,
-    }
-    category = sample["category"]
-    surface = upward_surface(sample)
-    if surface is None or sample.get("receptacle_ids") is None or not has_receptacles(category, metrics.receptacles):
-        return row
-    valid = valid_receptacles(category, metrics.receptacles)
-    ids = {r["id"] for r in sample["receptacles"] if canonical(r["category"]) in valid}
-    labels = receptacle_surface_map(sample["receptacle_ids"], surface, ids)
-    # components of A on upward surfaces are compared with the target restricted the same way
-    smallest = min_component_pixels(target & surface, metrics.min_component)
-    receptacle = semantic_score(prediction & surface, labels, iot_threshold=threshold, min_pixels=smallest)
-    row["rsp"], row["rsr"] = receptacle.precision, receptacle.recall
-    return row
+    """Every metric's value for one sample (None where it is not defined)."""
+    scoring = Scoring(prediction, sample, metrics)
+    return {metric.name: metric.score(scoring) for metric in report_metrics()}
 
 
 GROUPS = ("categories", "views")
@@ -130,9 +92,10 @@ class Scores:
 
     @staticmethod
     def _summary(values: dict[str, list[float]]) -> dict:
+        columns = [metric.name for metric in report_metrics()]
         return {
-            column: round(100 * float(np.mean(values[column])), 2) if values.get(column) else None for column in COLUMNS
-        } | {f"n_{column}": len(values.get(column, [])) for column in COLUMNS}
+            column: round(100 * float(np.mean(values[column])), 2) if values.get(column) else None for column in columns
+        } | {f"n_{column}": len(values.get(column, [])) for column in columns}
 
     def summary(self) -> dict:
         return {
@@ -257,7 +220,7 @@ def with_ground_truth(entries: list) -> list:
     """The recipe's method entries behind the ground-truth row (the recipe's own entry where it
     lists one: its label is kept), which every report shows first."""
     listed = [entry for entry in entries if entry.method == GROUND_TRUTH]
-    first = listed[:1] or [METHOD_ENTRIES[GROUND_TRUTH](method=GROUND_TRUTH)]
+    first = listed[:1] or [TypeAdapter(MethodEntry).validate_python({"method": GROUND_TRUTH})]
     return first + [entry for entry in entries if entry.method != GROUND_TRUTH]
 
 
@@ -278,8 +241,9 @@ def evaluate(recipe: EvalRecipe, progress: bool = True) -> dict:
         import torch
 
         torch.set_num_threads(recipe.cpu_threads)
-    methods = [(params, build_method(params)) for params in with_ground_truth(recipe.methods)]
-    labels = [method_label(method, params) for params, method in methods]
+    entries = with_ground_truth(recipe.methods)
+    methods = [(params, registry.lookup("method", params.method)(params)) for params in entries]
+    labels = [method.label for _, method in methods]
     if len(set(labels)) != len(labels):
         raise EvalError(f"two methods share a report name ({', '.join(labels)}): give them distinct `label`s")
     # the ground truth is drawn as the target already, and a study must not rank it
@@ -398,8 +362,17 @@ def _table(rows: list[dict], header: list[str], cells) -> list[str]:
     return lines + [f"| {row['label']} | " + " | ".join(cells(row)) + " |" for row in rows]
 
 
-def _grouped_cells(group: str, names: list[str]):
-    return lambda row: [" / ".join(_cell(row[group][name][k]) for k in ("trp", "rsp", "rsr")) for name in names]
+def _grouped_cells(group: str, names: list[str], columns: list[str]):
+    return lambda row: [" / ".join(_cell(row[group][name][c]) for c in columns) for name in names]
+
+
+def _footnote(metrics: list, first: dict) -> str:
+    """Over how many samples each column is the mean: those defined for every sample first."""
+    every = [metric for metric in metrics if metric.defined_for is None]
+    some = [metric for metric in metrics if metric.defined_for is not None]
+    parts = [f"{', '.join(m.header for m in every)} over {first[f'n_{every[0].name}']} samples"] if every else []
+    parts += [", ".join(f"{m.header} over {first[f'n_{m.name}']} ({m.defined_for})" for m in some)] if some else []
+    return "; ".join(parts) + "."
 
 
 def self_check_line(check: dict) -> str:
@@ -448,6 +421,9 @@ def _swap_lines(report: dict) -> list[str]:
 
 def markdown(report: dict) -> str:
     metrics, first = report["metrics"], report["methods"][0]
+    columns = report_metrics()
+    grouped = [metric.name for metric in columns if metric.by_group]
+    grouped_title = " / ".join(metric.header for metric in columns if metric.by_group)
     views = [v for v in VIEWS if v in first["views"]] + sorted(set(first["views"]) - set(VIEWS))
     lines = [
         f"# {report['name']}",
@@ -458,31 +434,30 @@ def markdown(report: dict) -> str:
         f"a predicted component is ignored when it is under {100 * metrics['min_component']:.1f}% of the image "
         f"and under the target's largest piece; IoT > {metrics['iot_threshold']}.",
         "",
-        "## Per kind of view (TrP / RSP / RSR)",
+        f"## Per kind of view ({grouped_title})",
         "",
         *_table(
             report["methods"],
-            [f"{name} (n = {first['views'][name]['n_trp']})" for name in views],
-            _grouped_cells("views", views),
+            [f"{name} (n = {first['views'][name][f'n_{grouped[0]}']})" for name in views],
+            _grouped_cells("views", views, grouped),
         ),
         "",
         self_check_line(report["self_check"]),
         "",
         "## All views",
         "",
-        *_table(report["methods"], [HEADERS[c] for c in COLUMNS], lambda row: [_cell(row[c]) for c in COLUMNS]),
+        *_table(report["methods"], [m.header for m in columns], lambda row: [_cell(row[m.name]) for m in columns]),
         "",
-        f"TrP, IoU, Dice, Precision, Recall over {first['n_trp']} samples; RSP over {first['n_rsp']} "
-        f"(categories with valid receptacles), RSR over {first['n_rsr']} (a valid receptacle surface in view).",
+        _footnote(columns, first),
     ]
     categories = sorted(first["categories"])
     lines += [
         "",
-        "## Per category (TrP / RSP / RSR)",
+        f"## Per category ({grouped_title})",
         "",
-        "Samples: " + ", ".join(f"{name}: {first['categories'][name]['n_trp']}" for name in categories) + ".",
+        "Samples: " + ", ".join(f"{name}: {first['categories'][name][f'n_{grouped[0]}']}" for name in categories) + ".",
         "",
-        *_table(report["methods"], categories, _grouped_cells("categories", categories)),
+        *_table(report["methods"], categories, _grouped_cells("categories", categories, grouped)),
     ]
     if report["category_swap"] is not None:
         lines += _swap_lines(report)

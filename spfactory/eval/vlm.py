@@ -14,9 +14,10 @@ import re
 import time
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 import requests
+
+from spfactory.core.errors import UserError
 
 # Appendix C, "LLaVA", verbatim; <object_category> is replaced by the category.
 LLAVA_PROMPT = (
@@ -107,7 +108,7 @@ def boxes_to_mask(boxes: list[tuple[float, float, float, float]], height: int, w
     return mask
 
 
-class VLMError(RuntimeError):
+class VLMError(UserError, RuntimeError):
     """A chat request that failed for good (after retries)."""
 
 
@@ -134,6 +135,8 @@ class ChatClient:
 
     def ask(self, prompt: str, image: np.ndarray) -> str:
         """The model's answer to `prompt` about an RGB uint8 image."""
+        import cv2
+
         ok, jpeg = cv2.imencode(".jpg", np.ascontiguousarray(image[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, 90])
         if not ok:
             raise VLMError("could not encode the image as JPEG")

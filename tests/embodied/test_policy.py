@@ -121,7 +121,7 @@ def test_the_demo_recipe_loads_and_the_cli_runs_it(tmp_path):
 
     demo = Path(__file__).parents[2] / "recipes" / "embodied-demo.yaml"
     recipe = load_embodied_recipe(demo)
-    assert recipe.predictor == {"method": "oracle"} and recipe.episodes == 10
+    assert recipe.predictor.method == "oracle" and recipe.episodes == 10
     with pytest.raises(RecipeError, match="no such object category unicorn"):
         load_embodied_recipe(demo, ["categories=[unicorn]"])
     sets = ["episodes=1", "workers=1", "videos=0", "env.width=64", "env.height=48", "policy.explore_steps=10"]
@@ -132,4 +132,4 @@ def test_the_demo_recipe_loads_and_the_cli_runs_it(tmp_path):
     assert result.exit_code == 0, result.output
     assert "| success | navigation failure |" in result.output and (tmp_path / "cli" / "report.json").exists()
     bad = CliRunner().invoke(app, ["eval-embodied", str(demo), "--set", "predictor={method: crystal_ball}"])
-    assert bad.exit_code == 2 and "no predictor; choose oracle" in bad.output
+    assert bad.exit_code == 2 and "'crystal_ball'" in bad.output and "expected tags: 'oracle'" in bad.output

@@ -7,15 +7,24 @@ import base64
 import cv2
 import numpy as np
 import pytest
+from pydantic import TypeAdapter, ValidationError
 
-from spfactory.core.recipe import RecipeError
+from spfactory.core import registry
+from spfactory.core.recipe import Params, RecipeError, validate_model
 from spfactory.embodied.env import EnvConfig, StretchEnv
 from spfactory.embodied.policy import NAVIGATION, PlacePolicy, PolicyConfig
-from spfactory.embodied.predictors import check_predictor, make_predictor
+from spfactory.embodied.predictors import make_predictor as make_from_params
+from spfactory.embodied.predictors import predictor_union
 from spfactory.embodied.run import EmbodiedRecipe, evaluate_embodied
 from spfactory.sim.rooms.generate import generate_scene
 from spfactory.sim.views.labels import upward
 from tests.eval.test_vlm import Chat, server  # noqa: F401 (the loopback OpenAI-compatible server fixture)
+
+
+def make_predictor(entry: dict):
+    """The predictor of a recipe's `predictor:` entry, validated as a recipe validates it."""
+    recipe = EmbodiedRecipe(name="p", output="o", categories=["vase"], predictor=entry)
+    return make_from_params(recipe.predictor)
 
 
 @pytest.fixture(scope="module")
@@ -49,12 +58,43 @@ def test_a_clip_unet_checkpoint_drives_an_episode(env, tmp_path):
     assert not result.success and result.failure == NAVIGATION and result.steps <= 4
 
 
-def test_bad_predictors_are_recipe_errors():
-    check_predictor({"method": "oracle"})
-    with pytest.raises(RecipeError, match="no predictor; choose oracle"):
-        check_predictor({"method": "crystal_ball"})
-    with pytest.raises(RecipeError, match="clip_unet"):
-        check_predictor({"method": "clip_unet"})  # no checkpoint
+def check(predictor: dict) -> EmbodiedRecipe:
+    raw = {"name": "p", "output": "o", "categories": ["vase"], "predictor": predictor}
+    return validate_model(EmbodiedRecipe, raw, "r.yaml")
+
+
+def test_bad_predictors_are_recipe_errors_naming_the_valid_ones():
+    assert check({"method": "oracle"}).predictor.method == "oracle"
+    with pytest.raises(RecipeError, match="predictor: .*'crystal_ball'.* expected tags: 'oracle', 'centre'"):
+        check({"method": "crystal_ball"})
+    with pytest.raises(RecipeError, match="predictor.checkpoint: missing required key"):
+        check({"method": "clip_unet"})
+    with pytest.raises(RecipeError, match="predictor.fraction: unknown key"):
+        check({"method": "oracle", "fraction": 0.1})  # the oracle takes no parameters
+
+
+def test_a_registered_predictor_is_a_recipe_choice(monkeypatch):
+    """Adding a predictor is one registered class: recipes may name it, with its Params checked."""
+
+    class LookUpParams(Params):
+        metres: float = 1.0
+
+    class LookUp:
+        name, Params = "look_up", LookUpParams
+
+        def __init__(self, params):
+            self.params = params
+
+        def __call__(self, obs, env):
+            return obs.camera_pose[2, 3] > self.params.metres
+
+    monkeypatch.setattr(registry, "_registry", {kind: dict(known) for kind, known in registry._registry.items()})
+    registry.register("predictor")(LookUp)
+    entries = TypeAdapter(predictor_union())  # what EmbodiedRecipe.predictor is, with LookUp registered
+    entry = entries.validate_python({"method": "look_up", "metres": 0.5})
+    assert isinstance(make_from_params(entry), LookUp) and entry.metres == 0.5
+    with pytest.raises(ValidationError, match="metres"):
+        entries.validate_python({"method": "look_up", "metres": "high"})
 
 
 def test_prior_detector_with_the_oracle_detector_marks_table_6_receptacle_tops():

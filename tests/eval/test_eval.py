@@ -420,3 +420,36 @@ def test_the_ground_truth_row_comes_once_and_a_failing_self_check_warns(tmp_path
     md = (tmp_path / "report" / "report.md").read_text()
     assert "**WARNING: the self-check fails**: the ground truth as prediction scores TrP " in md
     assert json.loads((tmp_path / "report" / "report.json").read_text())["self_check"]["holds"] is False
+
+
+def test_every_registered_method_is_a_recipe_choice():
+    from spfactory.core import registry
+
+    defs = EvalRecipe.model_json_schema()["$defs"].values()
+    choices = {d["properties"]["method"]["const"] for d in defs if "method" in d.get("properties", {})}
+    assert choices == set(registry.components("method")) >= {"clip_unet", "prior_detector", "target", "vlm"}
+
+
+def test_a_registered_metric_is_a_report_column_with_its_header_and_footnote(tmp_path, monkeypatch):
+    """Adding a metric is one registered class: the report's tables and footnote follow."""
+    from spfactory.core import registry
+    from spfactory.eval.metrics import Metric
+
+    monkeypatch.setattr(registry, "_registry", {kind: dict(known) for kind, known in registry._registry.items()})
+
+    @registry.register("metric")
+    class Coverage(Metric):
+        name, header, column, defined_for = "coverage", "Coverage", 7, "non-empty targets"
+
+        @staticmethod
+        def score(scoring):
+            return float(scoring.prediction.mean()) if scoring.target.any() else None
+
+    run = handmade_run(tmp_path / "run")
+    report = evaluate(eval_recipe(run, tmp_path / "report", [{"method": "full"}]), progress=False)
+    full = next(row for row in report["methods"] if row["label"] == "Full image")
+    assert (full["coverage"], full["n_coverage"]) == (100.0, 3)
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert "| Method | TrP | RSP | RSR | IoU | Dice | Precision | Recall | Coverage |" in md
+    assert "| Full image | 0.0 | 33.3 | 100.0 |" in md
+    assert "RSR over 2 (a valid receptacle surface in view), Coverage over 3 (non-empty targets)." in md
