@@ -14,10 +14,12 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
-import trimesh
+
+if TYPE_CHECKING:
+    import trimesh
 
 Color = tuple[float, float, float]  # linear RGB in [0, 1]
 Size = tuple[float, float, float]  # width (x), depth (y), height (z) in metres

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spfactory.sim.exploration import FREE, OCCUPIED, RangeSensor, explore, random_start, sample_frames
+from spfactory.sim.geometry.exploration import FREE, OCCUPIED, RangeSensor, explore, random_start, sample_frames
 from tests.sim.test_navigation import TABLE, build, l_room, square_room, two_rooms
 
 TURN_DEG, STEP = 30.0, 0.25

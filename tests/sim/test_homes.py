@@ -7,18 +7,18 @@ import pytest
 from pydantic import ValidationError
 
 from spfactory.core.recipe import validate_recipe
-from spfactory.sim import (
-    exploration,
-    navigation,
-    stages,  # noqa: F401  (registers render_views)
-)
 from spfactory.sim.catalog import VALID_RECEPTACLES
-from spfactory.sim.homes import MAX_ROOMS, generate_home, home_floor_regions, home_room_types, outer_walls
-from spfactory.sim.layout import DOOR_SWING, WALL_THICKNESS, belongs, generate_scene, program_receptacles
+from spfactory.sim.geometry import exploration, navigation
+from spfactory.sim.render.world import SimWorld
+from spfactory.sim.rooms.generate import generate_scene
+from spfactory.sim.rooms.groups import program_receptacles
+from spfactory.sim.rooms.homes import generate_home, home_floor_regions, home_room_types, outer_walls
+from spfactory.sim.rooms.types import MAX_ROOMS, belongs
+from spfactory.sim.rooms.walls import DOOR_SWING, WALL_THICKNESS
 from spfactory.sim.scene import FLOOR_ID, LABEL_CLUTTER, LABEL_FLOOR, LABEL_WALL, Room, SceneSpec
-from spfactory.sim.sources import RoomsParams, scene_source
-from spfactory.sim.viewpoints import camera_inside_free_space
-from spfactory.sim.world import SimWorld
+from spfactory.sim.scenes.sources import RoomsParams, scene_source
+from spfactory.sim.views import stage  # noqa: F401  (registers render_views)
+from spfactory.sim.views.viewpoints import camera_inside_free_space
 
 HOMES = [("home-a", 3), ("home-b", 4), ("home-c", 4), ("home-d", 5), ("home-e", 6), ("home-f", 5)]
 

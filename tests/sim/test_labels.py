@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from spfactory.sim import raster
-from spfactory.sim.labels import FitMaps, SceneTriangles, back_project
-from spfactory.sim.viewpoints import look_at
-from spfactory.sim.world import intrinsics_matrix
+from spfactory.sim.geometry import raster
+from spfactory.sim.render.world import intrinsics_matrix
+from spfactory.sim.views.labels import FitMaps, SceneTriangles, back_project
+from spfactory.sim.views.viewpoints import look_at
 
 TABLE = 1
 TOP_Z = 0.75

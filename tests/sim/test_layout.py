@@ -19,17 +19,17 @@ from spfactory.sim.catalog import (
     VALID_RECEPTACLES,
     canonical_receptacle,
 )
-from spfactory.sim.layout import (
-    DOOR_SWING,
-    LAMP_DROP,
-    ROBOT_RADIUS,
-    ROOM_TYPES,
-    WALKING_CLEARANCE,
-    belongs,
-    generate_scene,
-    program_receptacles,
-)
-from spfactory.sim.meshes import ProceduralShape, build_object, build_receptacle, sample_colors, sample_size
+from spfactory.sim.meshes.models import ProceduralShape, sample_colors, sample_size
+from spfactory.sim.meshes.objects import build_object
+from spfactory.sim.meshes.receptacles import build_receptacle
+from spfactory.sim.render.world import SimWorld
+from spfactory.sim.rooms.floor import ROBOT_RADIUS
+from spfactory.sim.rooms.furnish import WALKING_CLEARANCE
+from spfactory.sim.rooms.generate import generate_scene
+from spfactory.sim.rooms.groups import program_receptacles
+from spfactory.sim.rooms.lighting import LAMP_DROP
+from spfactory.sim.rooms.types import ROOM_TYPES, belongs
+from spfactory.sim.rooms.walls import DOOR_SWING
 from spfactory.sim.scene import (
     FLOOR_ID,
     LABEL_CLUTTER,
@@ -40,9 +40,8 @@ from spfactory.sim.scene import (
     parts_bounds,
     pose_matrix,
 )
-from spfactory.sim.sources import RoomsParams
-from spfactory.sim.viewpoints import look_at
-from spfactory.sim.world import SimWorld
+from spfactory.sim.scenes.sources import RoomsParams
+from spfactory.sim.views.viewpoints import look_at
 
 SEEDS = range(5)  # scenes per room type
 ROBOT_BAND = (0.03, 1.4)

@@ -7,13 +7,15 @@ import shutil
 import numpy as np
 import pytest
 
-import spfactory.sim.loader as loader  # registers habitat_scenes and mesh_scenes
 from spfactory.core.recipe import RecipeError, validate_recipe
-from spfactory.sim.loader import HabitatDataset, MeshShape, classify, load_plain_scene, texture_mean
+from spfactory.sim.render.world import SimWorld
 from spfactory.sim.scene import FLOOR_ID, LABEL_CEILING, LABEL_CLUTTER, LABEL_FLOOR, LABEL_WALL, Rect, SceneSpec
-from spfactory.sim.sources import SceneLoadError, scene_source
-from spfactory.sim.viewpoints import look_at
-from spfactory.sim.world import SimWorld
+from spfactory.sim.scenes.categories import classify
+from spfactory.sim.scenes.habitat import HabitatDataset
+from spfactory.sim.scenes.meshfiles import MeshShape, texture_mean
+from spfactory.sim.scenes.plain import load_plain_scene
+from spfactory.sim.scenes.sources import HabitatScenes, MeshScenes, SceneLoadError, scene_source
+from spfactory.sim.views.viewpoints import look_at
 from tests.sim.scene_files import (
     COUCH_SCALE,
     COUCH_SIZE,
@@ -342,5 +344,5 @@ def test_render_labels_and_texture_colour(spec):
 
 
 def test_every_source_parameter_is_described():
-    for source in (loader.HabitatScenes, loader.MeshScenes):
+    for source in (HabitatScenes, MeshScenes):
         assert all(f.description for f in source.Params.model_fields.values()), source.name

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from spfactory.sim.navigation import NoNavigableFloor, NoPath, OccupancyGrid, StretchReach, reachable
+from spfactory.sim.geometry.navigation import NoNavigableFloor, NoPath, OccupancyGrid, StretchReach, reachable
 
 RES, RADIUS = 0.05, 0.18
 CELL_AREA = RES * RES

@@ -18,7 +18,7 @@ from spfactory.core.recipe import validate_recipe
 from spfactory.core.run import run_recipe
 from spfactory.data import SPDataset, shard_paths
 from spfactory.sim.catalog import FLOOR, VALID_RECEPTACLES
-from spfactory.sim.sources import scene_source
+from spfactory.sim.scenes.sources import scene_source
 from tests.conftest import sim_recipe
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -281,7 +281,7 @@ def test_frames_are_asked_about_the_categories_they_show_first():
     from types import SimpleNamespace
 
     from spfactory.sim.scene import object_label
-    from spfactory.sim.stages import RenderViews, ViewsParams
+    from spfactory.sim.views.stage import RenderViews, ViewsParams
 
     labels = np.zeros((20, 20), np.int32)
     labels[:5, :5] = object_label(3)  # 25 pixels of the vase (object 3): in view

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from spfactory.sim.viewpoints import aim_off_centre, look_at
+from spfactory.sim.views.viewpoints import aim_off_centre, look_at
 
 
 def project(pose: np.ndarray, point, width: int, height: int, fov_deg: float) -> np.ndarray:

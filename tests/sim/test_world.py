@@ -9,10 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from spfactory.sim.layout import generate_scene
-from spfactory.sim.scene import SceneSpec
-from spfactory.sim.viewpoints import camera_inside_free_space, look_at, polar_viewpoints
-from spfactory.sim.world import (
+from spfactory.sim.render.world import (
     LABEL_FLOOR,
     LABEL_WALL,
     SimWorld,
@@ -21,6 +18,9 @@ from spfactory.sim.world import (
     opencv_from_sapien_pose,
     sapien_from_opencv_pose,
 )
+from spfactory.sim.rooms.generate import generate_scene
+from spfactory.sim.scene import SceneSpec
+from spfactory.sim.views.viewpoints import camera_inside_free_space, look_at, polar_viewpoints
 
 SCENE_ID, SEED = "test-room", 3
 WIDTH, HEIGHT, FOVY = 192, 144, 70.0
@@ -313,8 +313,8 @@ def test_unknown_hidden_object_is_an_error(world):
 
 def test_missing_render_device_raises_a_helpful_error():
     code = (
-        "from spfactory.sim.layout import generate_scene\n"
-        "from spfactory.sim.world import SimWorld, RenderDeviceError\n"
+        "from spfactory.sim.rooms.generate import generate_scene\n"
+        "from spfactory.sim.render.world import SimWorld, RenderDeviceError\n"
         "try:\n    SimWorld(generate_scene('x', 0))\n"
         "except RenderDeviceError as e:\n    print('ERROR', e)\n"
     )
