@@ -6,10 +6,11 @@ import contextlib
 from pathlib import Path
 from typing import Any
 
+from spfactory.core.errors import UserError
 from spfactory.vision.hub import looks_like_a_path
 
 
-class ModelError(ValueError):
+class ModelError(UserError, ValueError):
     """A model or checkpoint that cannot be built or loaded; the message says what to change."""
 
 

@@ -22,9 +22,9 @@ import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 from urllib.parse import urljoin, urlsplit
 
-import requests
 from pydantic import Field
 
 import spfactory
@@ -34,6 +34,9 @@ from spfactory.core.registry import register
 from spfactory.core.sample import Reject, Sample
 from spfactory.photos.sources import UrlSource
 from spfactory.vision.images import ImageError, ImageParams, decode_image, set_image
+
+if TYPE_CHECKING:  # requests is imported where it is used: loading the components should stay fast
+    import requests
 
 USER_AGENT_TOKEN = "spfactory"  # X-Robots-Tag lines addressed to this agent apply to us
 OPT_OUT_DIRECTIVES = frozenset({"noai", "noimageai"})
@@ -86,6 +89,8 @@ class Fetched:
 
 def fetch(session: requests.Session, url: str, params: DownloadParams) -> Fetched:
     """One attempt at `url`: redirects followed by hand so every hop is checked."""
+    import requests
+
     deadline = time.monotonic() + params.timeout_s
     for _ in range(params.max_redirects + 1):
         check_url(url, params.allow_private_addresses)
@@ -160,6 +165,8 @@ def opt_out(values: list[str]) -> str | None:
 
 
 def _body(response: requests.Response, deadline: float, params: DownloadParams) -> bytes:
+    import requests
+
     status = response.status_code
     if not 200 <= status < 300:
         raise FetchError(f"HTTP {status}", transient=status == 429 or status >= 500)
@@ -199,6 +206,8 @@ def _timed_out(params: DownloadParams) -> FetchError:
 
 
 def _failure(error: requests.RequestException, params: DownloadParams) -> FetchError:
+    import requests
+
     text = str(error)
     if isinstance(error, requests.Timeout) or "timed out" in text:  # body reads wrap timeouts in ConnectionError
         return _timed_out(params)
@@ -267,6 +276,8 @@ class Download(Stage):
     def _session(self) -> requests.Session:
         session = getattr(self._sessions, "session", None)
         if session is None:
+            import requests
+
             session = self._sessions.session = requests.Session()
             session.headers["User-Agent"] = self.params.user_agent or DEFAULT_USER_AGENT
         return session

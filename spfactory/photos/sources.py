@@ -19,12 +19,9 @@ import os
 import re
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.compute as pc
-import pyarrow.parquet as pq
 from pydantic import Field, model_validator
 
 from spfactory.core import registry
@@ -35,6 +32,9 @@ from spfactory.core.registry import register
 from spfactory.core.sample import Reject, Sample, hashed_key
 from spfactory.photos.vocabulary import PROMPTS
 from spfactory.vision.images import ImageError, ImageParams, decode_image, set_image
+
+if TYPE_CHECKING:  # pyarrow takes a quarter of a second to import: only LAION sources read parquet
+    import pyarrow as pa
 
 IMAGE_EXTENSIONS = [".jpg", ".jpeg", ".png", ".webp", ".bmp", ".gif", ".tif", ".tiff"]
 PAPER_QUERIES = ["living room", "bedroom", "kitchen"]  # what the paper retrieved from LAION
@@ -368,6 +368,8 @@ class LaionParquet(UrlSource):
             pattern = r"\b(?:" + "|".join(words) + r")\b"
         else:
             pattern = "|".join(f"(?:{query})" for query in p.queries)
+        import pyarrow as pa
+        import pyarrow.compute as pc
 
         def keep(batch: pa.RecordBatch, offset: int) -> pa.Array:
             try:
@@ -380,6 +382,9 @@ class LaionParquet(UrlSource):
     def _rows(self, path: str, keep, keep_columns: list[str]) -> Iterator[tuple[int, dict]]:
         """(row number, row) of the parquet file(s) at `path` that pass `keep` and the size limits,
         read one batch of rows at a time so memory stays flat however big the files are."""
+        import pyarrow.compute as pc
+        import pyarrow.parquet as pq
+
         p = self.params
         limits = [(c, m) for c, m in ((p.width_column, p.min_width), (p.height_column, p.min_height)) if m is not None]
         needed = [p.url_column, *keep_columns, *(c for c, _ in limits)]
@@ -416,6 +421,8 @@ def _rows_among(rows: dict[int, float]):
     chosen = np.array(sorted(rows), np.int64)
 
     def keep(batch: pa.RecordBatch, offset: int) -> pa.Array:
+        import pyarrow as pa
+
         lo, hi = np.searchsorted(chosen, [offset, offset + len(batch)])
         mask = np.zeros(len(batch), bool)
         mask[chosen[lo:hi] - offset] = True
@@ -441,6 +448,8 @@ def knn_rows(knn: KnnParams) -> dict[int, float]:
             f"source.knn: embeddings {embeddings.shape} and query_embeddings {queries.shape} "
             "must be N x D and Q x D with the same D"
         )
+    import pyarrow.parquet as pq
+
     listed = sum(pq.ParquetFile(f).metadata.num_rows for f in parquet_files(knn.metadata))
     if listed != len(embeddings):
         raise RecipeError(f"source.knn: {len(embeddings)} embeddings but {listed} metadata rows; they must be aligned")

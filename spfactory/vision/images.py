@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from PIL import ExifTags, Image, ImageOps
+from PIL import Image
 from pydantic import Field
 
 from spfactory.core.masks import decode_rle, encode_rle
@@ -75,6 +75,8 @@ def decode_image(data: bytes, params: ImageParams | None = None) -> DecodedImage
         _draft(image, params.max_side)
         image.load()
         if params.exif_transpose:
+            from PIL import ImageOps
+
             image = ImageOps.exif_transpose(image)
         pixels = _to_rgb(image)
     except ImageError:
@@ -88,6 +90,8 @@ def decode_image(data: bytes, params: ImageParams | None = None) -> DecodedImage
 
 def _viewed_size(image: Image.Image) -> tuple[int, int]:
     """(width, height) once turned as EXIF says: orientations 5-8 swap the sides."""
+    from PIL import ExifTags
+
     turned = image.getexif().get(ExifTags.Base.Orientation) in (5, 6, 7, 8)
     return (image.height, image.width) if turned else image.size
 
