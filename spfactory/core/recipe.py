@@ -31,7 +31,7 @@ class Params(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
-class ShardLimits(Params):
+class ShardsConfig(Params):
     max_samples: int = Field(1000, ge=1, description="samples per shard before a new part starts")
     max_megabytes: float = Field(1024, gt=0, description="shard size before a new part starts")
 
@@ -87,7 +87,7 @@ def recipe_model() -> type[BaseModel]:
         description=(str, ""),
         seed=(int, Field(0, description="all randomness derives from this")),
         output=(str, Field(description="output folder (relative to the working directory)")),
-        shards=(ShardLimits, ShardLimits()),
+        shards=(ShardsConfig, ShardsConfig()),
         executor=(ExecutorConfig, ExecutorConfig()),
         categories=(list[str], Field(min_length=1, description="object categories to produce")),
         source=(component_union("source", "kind"), Field(description="where items come from")),
