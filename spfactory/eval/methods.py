@@ -23,8 +23,10 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING, ClassVar, Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, field_validator
+from pydantic_core import PydanticCustomError
 
+from spfactory.core import registry
 from spfactory.core.errors import UserError
 from spfactory.core.recipe import Params
 from spfactory.core.registry import register
@@ -32,11 +34,10 @@ from spfactory.data.targets import target_of
 from spfactory.eval.metrics import upward_surface
 from spfactory.eval.priors import TABLES, PriorTable, canonical, valid_receptacles
 from spfactory.eval.vlm import ChatClient, VLMError, boxes_to_mask, parse_boxes, prompt_for
+from spfactory.vision.devices import Device
 
 if TYPE_CHECKING:
     import torch
-
-Device = Literal["auto", "cpu", "cuda"]
 
 
 class EvalError(UserError, RuntimeError):
@@ -147,14 +148,30 @@ def _tensor(image: np.ndarray, size: list[int]) -> torch.Tensor:
 
 class PriorDetectorParams(MethodParams):
     priors: PriorTable = Field("table6", description="table6: the LLM priors of the paper's baseline; table5")
-    detector: Literal["oracle", "owlv2", "owlvit", "grounding-dino"] = Field(
+    detector: str = Field(
         "oracle",
         description="oracle: the sample's ground-truth receptacle masks (sim); or a build detector (boxes)",
+        json_schema_extra=lambda schema: schema.update(enum=detector_choices()),
     )
     model: str | None = Field(None, description="detector model folder or hub id (default: the backend's standard)")
     score_threshold: float = Field(0.3, ge=0, le=1, description="detector: keep boxes scoring above this")
     surfaces_only: bool = Field(True, description="restrict the mask to upward-facing surfaces where known")
     device: Device = Field("auto", description="detector: auto, cpu or cuda")
+
+    @field_validator("detector")
+    @classmethod
+    def _registered(cls, detector: str) -> str:
+        choices = detector_choices()
+        if detector not in choices:
+            expected = " or ".join([", ".join(map(repr, choices[:-1])), repr(choices[-1])])
+            raise PydanticCustomError("literal_error", "Input should be {expected}", {"expected": expected})
+        return detector
+
+
+def detector_choices() -> list[str]:
+    """`oracle` and every registered detector; read when a recipe is validated (a Literal made at import
+    would ask the registry while it is still importing this module)."""
+    return ["oracle", *registry.components("detector")]
 
 
 @register("method")
@@ -171,14 +188,9 @@ class PriorDetector(Method):
         self.detector = None if params.detector == "oracle" else self._detector()
 
     def _detector(self):
-        from spfactory.build import detect
-        from spfactory.build.models import check_model
+        from spfactory.vision.hub import check_model
 
-        backend = {
-            "owlv2": detect.Owlv2Detector,
-            "owlvit": detect.OwlViTDetector,
-            "grounding-dino": detect.GroundingDinoDetector,
-        }[self.params.detector]
+        backend = registry.lookup("detector", self.params.detector)
         model = self.params.model or backend.default_model
         check_model(model, backend.model_types, f"method prior_detector (detector {self.params.detector})")
         names = sorted({canonical(name) for rows in TABLES[self.params.priors].values() for name in rows})

@@ -10,8 +10,7 @@ from pydantic import Field, model_validator
 from spfactory.core.recipe import Params, read_recipe_yaml, validate_model
 from spfactory.data.targets import TargetKind
 from spfactory.model.config import ModelConfig
-
-Device = Literal["auto", "cpu", "cuda"]
+from spfactory.vision.devices import Device
 
 
 class AffineConfig(Params):
