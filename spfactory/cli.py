@@ -78,17 +78,17 @@ def command(
 def _dataset_command(name: str, simulator: bool, doc: str) -> None:
     """`render-sim` (simulator sources) and `build` (every other source): the same run of a dataset recipe."""
 
-    def run_dataset_recipe(
+    def dataset_command(
         recipe: RecipeArg, set_: SetOption = None, executor: ExecutorOption = None, overwrite: OverwriteOption = False
     ) -> None:
         _run_dataset_recipe(recipe, set_, executor, overwrite, simulator)
 
-    run_dataset_recipe.__doc__ = doc
+    dataset_command.__doc__ = doc
     command(
         app,
         name,
         os_error="cannot write the output: {strerror}: {filename} (choose another `output`, or fix its permissions)",
-    )(run_dataset_recipe)
+    )(dataset_command)
 
 
 def _run_dataset_recipe(
