@@ -59,7 +59,7 @@ class MethodPredictor:
         self.method = method
 
     def __call__(self, obs: Observation, env: StretchEnv) -> np.ndarray:
-        from spfactory.sim.labels import upward
+        from spfactory.sim.views.labels import upward
 
         sample = {
             "key": f"step-{env.steps}",

@@ -1,1 +1,1 @@
-"""The simulator: procedural rooms (layout, meshes) built, settled and rendered in SAPIEN 3."""
+"""The simulator: procedural rooms (rooms, meshes) and user scenes (scenes) built, settled and rendered in SAPIEN 3."""

@@ -1,7 +1,7 @@
 """What a scene is, whoever made it: the description SimWorld builds and the labels read.
 
-Two sources make SceneSpecs: `spfactory.sim.layout` (procedural rooms, regenerated from a
-scene id and a seed) and `spfactory.sim.loader` (user scenes: HSSD / Habitat scene instances,
+Two kinds of source make SceneSpecs: `spfactory.sim.rooms` (procedural rooms and homes, regenerated
+from a scene id and a seed) and `spfactory.sim.scenes` (user scenes: HSSD / Habitat scene instances,
 or GLB/OBJ files listed in a JSON). World frame: z up, metres, the floor at z = 0.
 
 Label values (the `label` of a Body, and what SimWorld's label pictures hold): receptacle id

@@ -3,7 +3,7 @@
 One room, written in two formats:
 - `write_hssd_dataset(root)`: an HSSD-style Habitat dataset (Y-up GLBs, object configs, a scene
   instance, semantics/objects.csv, a semantic lexicon);
-- `write_plain_scene(folder)`: the plain format of `spfactory.sim.loader` (z-up or y-up), with
+- `write_plain_scene(folder)`: the plain format of `spfactory.sim.scenes.plain` (z-up or y-up), with
   the table as OBJ + MTL + PNG texture.
 Broken variants: `write_hssd_dataset(root, with_floor=False)` (a shell with no floor),
 `truncate_file(path)` (a damaged GLB), `write_plain_scene(folder, texture=False)` (the table's

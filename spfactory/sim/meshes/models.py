@@ -39,10 +39,6 @@ class ProceduralShape:
         return CLUTTER_BUILDERS[self.category](self.size, self.colors)
 
 
-# ---------------------------------------------------------------------------------------------
-# Sampling variants, sizes and colours.
-
-
 def sample_variant(category: ObjectCategory | ReceptacleCategory, rng: np.random.Generator) -> int:
     return int(rng.integers(len(category.variants)))
 

@@ -41,56 +41,56 @@ LEAF = Material(0.7)
 PAINT = Material(0.75)
 
 
-def _p(mesh: trimesh.Trimesh, color: Color, material: Material = WOOD, collide: bool = True) -> Part:
+def part(mesh: trimesh.Trimesh, color: Color, material: Material = WOOD, collide: bool = True) -> Part:
     return Part(mesh, tuple(float(c) for c in color), collide, material.roughness, material.metallic)
 
 
-def _deco(mesh: trimesh.Trimesh, color: Color, material: Material = PLASTIC) -> Part:
+def decoration(mesh: trimesh.Trimesh, color: Color, material: Material = PLASTIC) -> Part:
     """A visual-only part (handles, screens, slots)."""
-    return _p(mesh, color, material, collide=False)
+    return part(mesh, color, material, collide=False)
 
 
 # ---------------------------------------------------------------------------------------------
 # Primitive shapes.
 
 
-def _box(extents: Sequence[float], center: Sequence[float]) -> trimesh.Trimesh:
+def cuboid(extents: Sequence[float], center: Sequence[float]) -> trimesh.Trimesh:
     return trimesh.creation.box(extents=extents, transform=trimesh.transformations.translation_matrix(center))
 
 
-def _box_on(extents: Sequence[float], x: float, y: float, z0: float) -> trimesh.Trimesh:
+def box_on(extents: Sequence[float], x: float, y: float, z0: float) -> trimesh.Trimesh:
     """A box whose bottom face is centred at (x, y, z0)."""
-    return _box(extents, (x, y, z0 + extents[2] / 2))
+    return cuboid(extents, (x, y, z0 + extents[2] / 2))
 
 
-def _slab(x0: float, x1: float, y0: float, y1: float, z0: float, z1: float) -> trimesh.Trimesh:
+def slab(x0: float, x1: float, y0: float, y1: float, z0: float, z1: float) -> trimesh.Trimesh:
     """The box [x0, x1] x [y0, y1] x [z0, z1]."""
-    return _box((abs(x1 - x0), abs(y1 - y0), abs(z1 - z0)), ((x0 + x1) / 2, (y0 + y1) / 2, (z0 + z1) / 2))
+    return cuboid((abs(x1 - x0), abs(y1 - y0), abs(z1 - z0)), ((x0 + x1) / 2, (y0 + y1) / 2, (z0 + z1) / 2))
 
 
-def _hull(points: Sequence[Sequence[float]]) -> trimesh.Trimesh:
+def hull_mesh(points: Sequence[Sequence[float]]) -> trimesh.Trimesh:
     return trimesh.convex.convex_hull(np.asarray(points, dtype=np.float64))
 
 
-def _revolved(radii: Sequence[float], heights: Sequence[float], sections: int = 24) -> trimesh.Trimesh:
+def revolved(radii: Sequence[float], heights: Sequence[float], sections: int = 24) -> trimesh.Trimesh:
     """A closed solid of revolution about z from a profile of (radius, height) samples; a profile
     that runs up the outside and back down the inside makes an open vessel (a bowl)."""
     profile = np.column_stack([np.r_[0.0, radii, 0.0], np.r_[heights[0], heights, heights[-1]]])
     return trimesh.creation.revolve(profile, sections=sections)
 
 
-def _cylinder(radius: float, height: float, z0: float = 0.0, sections: int = 24) -> trimesh.Trimesh:
+def upright_cylinder(radius: float, height: float, z0: float = 0.0, sections: int = 24) -> trimesh.Trimesh:
     """An upright cylinder on the z axis from z0 to z0 + height."""
-    return _revolved([radius, radius], [z0, z0 + height], sections)
+    return revolved([radius, radius], [z0, z0 + height], sections)
 
 
-def _along(mesh: trimesh.Trimesh, axis: str) -> trimesh.Trimesh:
+def along_axis(mesh: trimesh.Trimesh, axis: str) -> trimesh.Trimesh:
     """A z-axis mesh turned so that its axis runs along x or y (about its own origin)."""
     rotation = trimesh.transformations.rotation_matrix(np.pi / 2, (0, 1, 0) if axis == "x" else (1, 0, 0))
     return mesh.apply_transform(rotation)
 
 
-def _superellipsoid(
+def superellipsoid(
     extents: Sequence[float], center: Sequence[float], squareness: float, count: Sequence[int] = (12, 16)
 ) -> trimesh.Trimesh:
     """A rounded box: a sphere pushed towards a cube (squareness 0 = sphere, towards 1 = box)."""
@@ -101,21 +101,21 @@ def _superellipsoid(
     return sphere
 
 
-def _ellipsoid(extents: Sequence[float], center: Sequence[float], count: Sequence[int] = (10, 16)) -> trimesh.Trimesh:
-    return _superellipsoid(extents, center, 0.0, count)
+def ellipsoid(extents: Sequence[float], center: Sequence[float], count: Sequence[int] = (10, 16)) -> trimesh.Trimesh:
+    return superellipsoid(extents, center, 0.0, count)
 
 
-def _flat_bottomed(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+def flat_bottomed(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     """Cut a mesh flat at z = 0 (vertices below are lifted), so it lies still instead of rocking."""
     mesh.vertices[:, 2] = np.maximum(mesh.vertices[:, 2], 0.0)
     return mesh
 
 
-def _tilted(mesh: trimesh.Trimesh, angle_deg: float, axis: Sequence[float], point: Sequence[float]) -> trimesh.Trimesh:
+def tilted(mesh: trimesh.Trimesh, angle_deg: float, axis: Sequence[float], point: Sequence[float]) -> trimesh.Trimesh:
     return mesh.apply_transform(trimesh.transformations.rotation_matrix(np.deg2rad(angle_deg), axis, point))
 
 
-def _fit(parts: list[Part], size: Size) -> list[Part]:
+def fit_to_size(parts: list[Part], size: Size) -> list[Part]:
     """Scale and shift parts so their collidable parts span exactly the size box (bottom at 0)."""
     solid = [p.mesh for p in parts if p.collide]
     lo = np.min([m.bounds[0] for m in solid], axis=0)
@@ -129,42 +129,42 @@ def _fit(parts: list[Part], size: Size) -> list[Part]:
     return parts
 
 
-def _tint(color: Color, factor: float) -> Color:
+def scaled_color(color: Color, factor: float) -> Color:
     return tuple(float(c) for c in np.clip(np.asarray(color) * factor, 0.0, 1.0))
 
 
-_DARK: Color = (0.06, 0.06, 0.07)
-_METAL: Color = (0.62, 0.63, 0.65)
-_WHITE: Color = (0.92, 0.92, 0.90)
-_PAGES: Color = (0.92, 0.90, 0.84)
-_SOIL: Color = (0.22, 0.15, 0.10)
+DARK: Color = (0.06, 0.06, 0.07)
+GREY_METAL: Color = (0.62, 0.63, 0.65)
+WHITE: Color = (0.92, 0.92, 0.90)
+PAGES: Color = (0.92, 0.90, 0.84)
+SOIL: Color = (0.22, 0.15, 0.10)
 
 # ---------------------------------------------------------------------------------------------
 # Receptacle helpers.
 
-_CORNERS = ((-1, -1), (-1, 1), (1, -1), (1, 1))
+CORNERS = ((-1, -1), (-1, 1), (1, -1), (1, 1))
 
 
-def _legs(
+def table_legs(
     w: float, d: float, top: float, inset: float, leg_w: float, color: Color, round_legs: bool = False
 ) -> list[Part]:
     """Four legs from the floor to `top`, their outer faces `inset` in from the edges."""
     parts = []
-    for sx, sy in _CORNERS:
+    for sx, sy in CORNERS:
         x, y = sx * (w / 2 - inset - leg_w / 2), sy * (d / 2 - inset - leg_w / 2)
         if round_legs:
-            leg = _revolved([0.35 * leg_w, leg_w / 2], [0.0, top], 10).apply_translation((x, y, 0))
+            leg = revolved([0.35 * leg_w, leg_w / 2], [0.0, top], 10).apply_translation((x, y, 0))
         else:
-            leg = _box_on((leg_w, leg_w, top), x, y, 0)
-        parts.append(_p(leg, color))
+            leg = box_on((leg_w, leg_w, top), x, y, 0)
+        parts.append(part(leg, color))
     return parts
 
 
-def _top_rect(w: float, d: float, z: float, clearance: float | None = None) -> Rect:
+def top_rect(w: float, d: float, z: float, clearance: float | None = None) -> Rect:
     return Rect(-w / 2, -d / 2, w / 2, d / 2, z, clearance)
 
 
-def _fronts(
+def cabinet_fronts(
     x0: float,
     x1: float,
     z0: float,
@@ -180,45 +180,45 @@ def _fronts(
     gap, width = 0.004, (x1 - x0) / columns
     for i in range(columns):
         a, b = x0 + i * width + gap, x0 + (i + 1) * width - gap
-        parts.append(_deco(_slab(a, b, y_front - 0.006, y_front, z0 + gap, z1 - gap), color, material))
+        parts.append(decoration(slab(a, b, y_front - 0.006, y_front, z0 + gap, z1 - gap), color, material))
         cx, top = (a + b) / 2, z1 - min(0.05, (z1 - z0) / 3)
         if handle == "bar":
-            bar = _slab(
+            bar = slab(
                 cx - min(0.07, width / 4), cx + min(0.07, width / 4), y_front - 0.026, y_front - 0.006, top - 0.012, top
             )
         elif handle == "door":  # a vertical bar beside the opening edge
             hx = b - 0.04 if i % 2 == 0 else a + 0.04
-            bar = _slab(
+            bar = slab(
                 hx - 0.006, hx + 0.006, y_front - 0.026, y_front - 0.006, (z0 + z1) / 2 - 0.08, (z0 + z1) / 2 + 0.08
             )
         else:  # knob
-            bar = _slab(cx - 0.012, cx + 0.012, y_front - 0.024, y_front - 0.006, top - 0.024, top)
-        parts.append(_deco(bar, _METAL, METAL))
+            bar = slab(cx - 0.012, cx + 0.012, y_front - 0.024, y_front - 0.006, top - 0.024, top)
+        parts.append(decoration(bar, GREY_METAL, METAL))
     return parts
 
 
-def _drawer_rows(x0: float, x1: float, z0: float, z1: float, y_front: float, rows: int, color: Color) -> list[Part]:
+def drawer_rows(x0: float, x1: float, z0: float, z1: float, y_front: float, rows: int, color: Color) -> list[Part]:
     parts = []
     height = (z1 - z0) / rows
     for r in range(rows):
-        parts += _fronts(x0, x1, z0 + r * height, z0 + (r + 1) * height, y_front, 1, color)
+        parts += cabinet_fronts(x0, x1, z0 + r * height, z0 + (r + 1) * height, y_front, 1, color)
     return parts
 
 
-def _boards(
+def shelf_boards(
     x_half: float, y0: float, y1: float, tops: Sequence[float], t: float, color: Color, material: Material = WOOD
 ) -> tuple[list[Part], list[Rect]]:
     """Horizontal boards with their tops at `tops` (ascending); each is a surface, all but the
     highest with the clearance up to the next board."""
     parts, rects = [], []
     for i, z in enumerate(tops):
-        parts.append(_p(_slab(-x_half, x_half, y0, y1, z - t, z), color, material))
+        parts.append(part(slab(-x_half, x_half, y0, y1, z - t, z), color, material))
         clearance = tops[i + 1] - t - z if i + 1 < len(tops) else None
         rects.append(Rect(-x_half, y0, x_half, y1, z, clearance))
     return parts, rects
 
 
-def _even_tops(bottom: float, top: float, spacing: float) -> list[float]:
+def even_tops(bottom: float, top: float, spacing: float) -> list[float]:
     """Board tops from `bottom` to `top`, about `spacing` apart."""
     n = max(1, round((top - bottom) / spacing))
     return [float(z) for z in np.linspace(bottom, top, n + 1)]

@@ -14,35 +14,35 @@ from dataclasses import dataclass
 import numpy as np
 
 from spfactory.sim.meshes.parts import (
-    _CORNERS,
-    _DARK,
-    _METAL,
-    _WHITE,
     CERAMIC,
+    CORNERS,
+    DARK,
     FABRIC,
     GLASS,
+    GREY_METAL,
     METAL,
     PAINT,
     PLASTIC,
     STONE,
+    WHITE,
     WOOD,
-    _along,
-    _boards,
-    _box_on,
-    _cylinder,
-    _deco,
-    _drawer_rows,
-    _even_tops,
-    _fronts,
-    _hull,
-    _legs,
-    _p,
-    _revolved,
-    _slab,
-    _superellipsoid,
-    _tilted,
-    _tint,
-    _top_rect,
+    along_axis,
+    box_on,
+    cabinet_fronts,
+    decoration,
+    drawer_rows,
+    even_tops,
+    hull_mesh,
+    part,
+    revolved,
+    scaled_color,
+    shelf_boards,
+    slab,
+    superellipsoid,
+    table_legs,
+    tilted,
+    top_rect,
+    upright_cylinder,
 )
 from spfactory.sim.scene import Colors, Part, Rect, Size
 
@@ -53,35 +53,31 @@ class ReceptacleModel:
     surfaces: list[Rect]
 
 
-# ---------------------------------------------------------------------------------------------
-# Receptacles. Each builder takes (size, colours, variant) and returns parts and surfaces.
-
-
 def table(size: Size, colors: Colors, variant: int) -> ReceptacleModel:
     w, d, h = size
     top_t, wood, legs = 0.04, colors[0], colors[1]
     leg_top = h - top_t
-    parts = [_p(_slab(-w / 2, w / 2, -d / 2, d / 2, leg_top, h), wood)]
+    parts = [part(slab(-w / 2, w / 2, -d / 2, d / 2, leg_top, h), wood)]
     if variant == 0:  # square legs and an apron
-        parts += _legs(w, d, leg_top, 0.05, 0.06, legs)
+        parts += table_legs(w, d, leg_top, 0.05, 0.06, legs)
         ax, ay = w / 2 - 0.08, d / 2 - 0.08
         for sy in (-1, 1):
-            parts.append(_p(_slab(-ax, ax, sy * ay - 0.01, sy * ay + 0.01, leg_top - 0.08, leg_top), legs))
+            parts.append(part(slab(-ax, ax, sy * ay - 0.01, sy * ay + 0.01, leg_top - 0.08, leg_top), legs))
         for sx in (-1, 1):
-            parts.append(_p(_slab(sx * ax - 0.01, sx * ax + 0.01, -ay, ay, leg_top - 0.08, leg_top), legs))
+            parts.append(part(slab(sx * ax - 0.01, sx * ax + 0.01, -ay, ay, leg_top - 0.08, leg_top), legs))
     elif variant == 1:  # tapered round legs
-        parts += _legs(w, d, leg_top, 0.07, 0.055, legs, round_legs=True)
+        parts += table_legs(w, d, leg_top, 0.07, 0.055, legs, round_legs=True)
     else:  # trestle: two panels on sloped feet, a beam between them
         for sx in (-1, 1):
             x = sx * (w / 2 - 0.25)
             yd = d / 2 - 0.08
-            foot = _hull(
+            foot = hull_mesh(
                 [[x + a, y, 0] for a in (-0.06, 0.06) for y in (-yd, yd)]
                 + [[x + a, y, 0.07] for a in (-0.025, 0.025) for y in (-yd, yd)]
             )
-            parts += [_p(foot, legs), _p(_slab(x - 0.025, x + 0.025, -yd, yd, 0.07, leg_top), legs)]
-        parts.append(_p(_slab(-(w / 2 - 0.25), w / 2 - 0.25, -0.03, 0.03, leg_top - 0.1, leg_top), legs))
-    return ReceptacleModel(parts, [_top_rect(w, d, h)])
+            parts += [part(foot, legs), part(slab(x - 0.025, x + 0.025, -yd, yd, 0.07, leg_top), legs)]
+        parts.append(part(slab(-(w / 2 - 0.25), w / 2 - 0.25, -0.03, 0.03, leg_top - 0.1, leg_top), legs))
+    return ReceptacleModel(parts, [top_rect(w, d, h)])
 
 
 def coffee_table(size: Size, colors: Colors, variant: int) -> ReceptacleModel:
@@ -90,26 +86,29 @@ def coffee_table(size: Size, colors: Colors, variant: int) -> ReceptacleModel:
     leg_top = h - top_t
     if variant == 0:  # legs and a lower shelf, which is a surface too
         leg_w, inset = 0.05, 0.03
-        parts = [_p(_slab(-w / 2, w / 2, -d / 2, d / 2, leg_top, h), wood), *_legs(w, d, leg_top, inset, leg_w, legs)]
+        parts = [
+            part(slab(-w / 2, w / 2, -d / 2, d / 2, leg_top, h), wood),
+            *table_legs(w, d, leg_top, inset, leg_w, legs),
+        ]
         sx, sy = w / 2 - inset - leg_w, d / 2 - inset - leg_w
-        parts.append(_p(_slab(-sx, sx, -sy, sy, 0.10, 0.12), wood))
-        return ReceptacleModel(parts, [Rect(-sx, -sy, sx, sy, 0.12, leg_top - 0.12), _top_rect(w, d, h)])
+        parts.append(part(slab(-sx, sx, -sy, sy, 0.10, 0.12), wood))
+        return ReceptacleModel(parts, [Rect(-sx, -sy, sx, sy, 0.12, leg_top - 0.12), top_rect(w, d, h)])
     if variant == 1:  # a block on a recessed plinth
         parts = [
-            _p(_slab(-w / 2, w / 2, -d / 2, d / 2, leg_top, h), wood),
-            _p(_slab(-w / 2 + 0.03, w / 2 - 0.03, -d / 2 + 0.03, d / 2 - 0.03, 0.05, leg_top), legs),
-            _p(_slab(-w / 2 + 0.08, w / 2 - 0.08, -d / 2 + 0.08, d / 2 - 0.08, 0.0, 0.05), _DARK),
+            part(slab(-w / 2, w / 2, -d / 2, d / 2, leg_top, h), wood),
+            part(slab(-w / 2 + 0.03, w / 2 - 0.03, -d / 2 + 0.03, d / 2 - 0.03, 0.05, leg_top), legs),
+            part(slab(-w / 2 + 0.08, w / 2 - 0.08, -d / 2 + 0.08, d / 2 - 0.08, 0.0, 0.05), DARK),
         ]
-        return ReceptacleModel(parts, [_top_rect(w, d, h)])
+        return ReceptacleModel(parts, [top_rect(w, d, h)])
     # round: a disc on four round legs; the surface is the square inside the disc
     r = w / 2
-    parts = [_p(_cylinder(r, top_t, leg_top, 36), wood)]
+    parts = [part(upright_cylinder(r, top_t, leg_top, 36), wood)]
     for angle in (45, 135, 225, 315):
         a = np.deg2rad(angle)
-        leg = _revolved([0.018, 0.026], [0.0, leg_top], 10).apply_translation(
+        leg = revolved([0.018, 0.026], [0.0, leg_top], 10).apply_translation(
             (0.62 * r * np.cos(a), 0.62 * r * np.sin(a), 0)
         )
-        parts.append(_p(leg, legs))
+        parts.append(part(leg, legs))
     half = 0.98 * r / np.sqrt(2)
     return ReceptacleModel(parts, [Rect(-half, -half, half, half, h)])
 
@@ -122,129 +121,131 @@ def end_table(size: Size, colors: Colors, variant: int) -> ReceptacleModel:
         leg_w, inset = 0.035, 0.02
         sx, sy = w / 2 - inset - leg_w, d / 2 - inset - leg_w
         parts = [
-            _p(_slab(-w / 2, w / 2, -d / 2, d / 2, leg_top, h), wood),
-            *_legs(w, d, leg_top, inset, leg_w, legs),
-            _p(_slab(-sx, sx, -sy, sy, 0.16, 0.18), wood),
+            part(slab(-w / 2, w / 2, -d / 2, d / 2, leg_top, h), wood),
+            *table_legs(w, d, leg_top, inset, leg_w, legs),
+            part(slab(-sx, sx, -sy, sy, 0.16, 0.18), wood),
         ]
-        return ReceptacleModel(parts, [Rect(-sx, -sy, sx, sy, 0.18, leg_top - 0.18), _top_rect(w, d, h)])
+        return ReceptacleModel(parts, [Rect(-sx, -sy, sx, sy, 0.18, leg_top - 0.18), top_rect(w, d, h)])
     if variant == 1:  # round top on a stem and a sloped base
         r = w / 2
         parts = [
-            _p(_cylinder(r, top_t, leg_top, 32), wood),
-            _p(_cylinder(0.025, leg_top, 0.0, 12), legs),
-            _p(_revolved([0.5 * r, 0.02], [0.0, 0.5 * r - 0.02], 24), legs),  # steep: not a surface
+            part(upright_cylinder(r, top_t, leg_top, 32), wood),
+            part(upright_cylinder(0.025, leg_top, 0.0, 12), legs),
+            part(revolved([0.5 * r, 0.02], [0.0, 0.5 * r - 0.02], 24), legs),  # steep: not a surface
         ]
         half = 0.98 * r / np.sqrt(2)
         return ReceptacleModel(parts, [Rect(-half, -half, half, half, h)])
     # an open cube: top, sides, back and a floor board inside, which is a surface
     t = 0.02
     parts = [
-        _p(_slab(-w / 2, w / 2, -d / 2, d / 2, leg_top, h), wood),
-        _p(_slab(-w / 2, -w / 2 + t, -d / 2, d / 2, 0.0, leg_top), wood),
-        _p(_slab(w / 2 - t, w / 2, -d / 2, d / 2, 0.0, leg_top), wood),
-        _p(_slab(-w / 2 + t, w / 2 - t, d / 2 - t, d / 2, 0.0, leg_top), legs),
-        _p(_slab(-w / 2 + t, w / 2 - t, -d / 2, d / 2 - t, 0.0, t), wood),
+        part(slab(-w / 2, w / 2, -d / 2, d / 2, leg_top, h), wood),
+        part(slab(-w / 2, -w / 2 + t, -d / 2, d / 2, 0.0, leg_top), wood),
+        part(slab(w / 2 - t, w / 2, -d / 2, d / 2, 0.0, leg_top), wood),
+        part(slab(-w / 2 + t, w / 2 - t, d / 2 - t, d / 2, 0.0, leg_top), legs),
+        part(slab(-w / 2 + t, w / 2 - t, -d / 2, d / 2 - t, 0.0, t), wood),
     ]
     inner = Rect(-w / 2 + t, -d / 2, w / 2 - t, d / 2 - t, t, leg_top - t)
-    return ReceptacleModel(parts, [inner, _top_rect(w, d, h)])
+    return ReceptacleModel(parts, [inner, top_rect(w, d, h)])
 
 
 def desk(size: Size, colors: Colors, variant: int) -> ReceptacleModel:
     w, d, h = size
     top_t, wood, frame = 0.03, colors[0], colors[1]
     leg_top = h - top_t
-    parts = [_p(_slab(-w / 2, w / 2, -d / 2, d / 2, leg_top, h), wood)]
+    parts = [part(slab(-w / 2, w / 2, -d / 2, d / 2, leg_top, h), wood)]
     if variant == 0:  # two legs on the left, a drawer pedestal on the right
         for sy in (-1, 1):
-            parts.append(_p(_box_on((0.05, 0.05, leg_top), -w / 2 + 0.06, sy * (d / 2 - 0.06), 0), frame))
+            parts.append(part(box_on((0.05, 0.05, leg_top), -w / 2 + 0.06, sy * (d / 2 - 0.06), 0), frame))
         ped_w, ped_x0 = 0.40, w / 2 - 0.43
-        parts.append(_p(_slab(ped_x0, ped_x0 + ped_w, -d / 2 + 0.03, d / 2 - 0.03, 0.0, leg_top), frame))
-        parts += _drawer_rows(ped_x0, ped_x0 + ped_w, 0.02, leg_top, -d / 2 + 0.03, 3, wood)
+        parts.append(part(slab(ped_x0, ped_x0 + ped_w, -d / 2 + 0.03, d / 2 - 0.03, 0.0, leg_top), frame))
+        parts += drawer_rows(ped_x0, ped_x0 + ped_w, 0.02, leg_top, -d / 2 + 0.03, 3, wood)
     elif variant == 1:  # a writing desk: tapered legs, an apron with a drawer
-        parts += _legs(w, d, leg_top, 0.03, 0.045, frame, round_legs=True)
+        parts += table_legs(w, d, leg_top, 0.03, 0.045, frame, round_legs=True)
         ax, ay = w / 2 - 0.06, d / 2 - 0.06
-        parts.append(_p(_slab(-ax, ax, -ay, ay, leg_top - 0.1, leg_top), frame))
-        parts += _fronts(-0.3 * w, 0.3 * w, leg_top - 0.1, leg_top, -ay, 1, wood, "knob")
+        parts.append(part(slab(-ax, ax, -ay, ay, leg_top - 0.1, leg_top), frame))
+        parts += cabinet_fronts(-0.3 * w, 0.3 * w, leg_top - 0.1, leg_top, -ay, 1, wood, "knob")
     else:  # two side panels and a modesty panel at the back
         for sx in (-1, 1):
-            parts.append(_p(_slab(sx * (w / 2 - 0.03), sx * w / 2, -d / 2 + 0.02, d / 2, 0.0, leg_top), frame))
-        parts.append(_p(_slab(-w / 2 + 0.03, w / 2 - 0.03, d / 2 - 0.05, d / 2 - 0.03, leg_top - 0.4, leg_top), frame))
-    return ReceptacleModel(parts, [_top_rect(w, d, h)])
+            parts.append(part(slab(sx * (w / 2 - 0.03), sx * w / 2, -d / 2 + 0.02, d / 2, 0.0, leg_top), frame))
+        parts.append(part(slab(-w / 2 + 0.03, w / 2 - 0.03, d / 2 - 0.05, d / 2 - 0.03, leg_top - 0.4, leg_top), frame))
+    return ReceptacleModel(parts, [top_rect(w, d, h)])
 
 
 def nightstand(size: Size, colors: Colors, variant: int) -> ReceptacleModel:
     w, d, h = size
     top_t, t, wood, body = 0.025, 0.02, colors[0], colors[1]
     under = h - top_t
-    parts = [_p(_slab(-w / 2, w / 2, -d / 2, d / 2, under, h), wood)]
+    parts = [part(slab(-w / 2, w / 2, -d / 2, d / 2, under, h), wood)]
     front = -d / 2 + 0.01
     if variant == 0:  # a drawer over an open niche; the niche floor is a surface
         drawer_z = under - 0.17
         parts += [
-            _p(_slab(-w / 2 + 0.01, -w / 2 + 0.01 + t, front, d / 2 - 0.01, 0.0, under), body),
-            _p(_slab(w / 2 - 0.01 - t, w / 2 - 0.01, front, d / 2 - 0.01, 0.0, under), body),
-            _p(_slab(-w / 2 + 0.01 + t, w / 2 - 0.01 - t, d / 2 - 0.01 - t, d / 2 - 0.01, 0.0, under), body),
-            _p(_slab(-w / 2 + 0.01 + t, w / 2 - 0.01 - t, front, d / 2 - 0.01 - t, 0.0, 0.08), body),
-            _p(_slab(-w / 2 + 0.01 + t, w / 2 - 0.01 - t, front, d / 2 - 0.01 - t, drawer_z, under), body),
+            part(slab(-w / 2 + 0.01, -w / 2 + 0.01 + t, front, d / 2 - 0.01, 0.0, under), body),
+            part(slab(w / 2 - 0.01 - t, w / 2 - 0.01, front, d / 2 - 0.01, 0.0, under), body),
+            part(slab(-w / 2 + 0.01 + t, w / 2 - 0.01 - t, d / 2 - 0.01 - t, d / 2 - 0.01, 0.0, under), body),
+            part(slab(-w / 2 + 0.01 + t, w / 2 - 0.01 - t, front, d / 2 - 0.01 - t, 0.0, 0.08), body),
+            part(slab(-w / 2 + 0.01 + t, w / 2 - 0.01 - t, front, d / 2 - 0.01 - t, drawer_z, under), body),
         ]
-        parts += _fronts(-w / 2 + 0.01, w / 2 - 0.01, drawer_z, under, front, 1, wood, "knob")
+        parts += cabinet_fronts(-w / 2 + 0.01, w / 2 - 0.01, drawer_z, under, front, 1, wood, "knob")
         niche = Rect(-w / 2 + 0.01 + t, front, w / 2 - 0.01 - t, d / 2 - 0.01 - t, 0.08, drawer_z - 0.08)
-        return ReceptacleModel(parts, [niche, _top_rect(w, d, h)])
+        return ReceptacleModel(parts, [niche, top_rect(w, d, h)])
     base = 0.0 if variant == 1 else 0.18
-    parts.append(_p(_slab(-w / 2 + 0.01, w / 2 - 0.01, front, d / 2 - 0.01, base, under), body))
+    parts.append(part(slab(-w / 2 + 0.01, w / 2 - 0.01, front, d / 2 - 0.01, base, under), body))
     if variant == 1:  # two drawers
-        parts += _drawer_rows(-w / 2 + 0.01, w / 2 - 0.01, 0.04, under, front, 2, wood)
+        parts += drawer_rows(-w / 2 + 0.01, w / 2 - 0.01, 0.04, under, front, 2, wood)
     else:  # one drawer on legs
-        parts += _legs(w - 0.02, d - 0.02, base, 0.01, 0.03, body, round_legs=True)
-        parts += _fronts(-w / 2 + 0.01, w / 2 - 0.01, base, under, front, 1, wood, "knob")
-    return ReceptacleModel(parts, [_top_rect(w, d, h)])
+        parts += table_legs(w - 0.02, d - 0.02, base, 0.01, 0.03, body, round_legs=True)
+        parts += cabinet_fronts(-w / 2 + 0.01, w / 2 - 0.01, base, under, front, 1, wood, "knob")
+    return ReceptacleModel(parts, [top_rect(w, d, h)])
 
 
 def chest_of_drawers(size: Size, colors: Colors, variant: int) -> ReceptacleModel:
     w, d, h = size
     top_t, wood, body = 0.025, colors[0], colors[1]
     under, front = h - top_t, -d / 2 + 0.01
-    parts = [_p(_slab(-w / 2, w / 2, -d / 2, d / 2, under, h), wood)]
+    parts = [part(slab(-w / 2, w / 2, -d / 2, d / 2, under, h), wood)]
     x0, x1 = -w / 2 + 0.01, w / 2 - 0.01
     if variant == 2:  # a sideboard on legs with doors
         base = 0.14
-        parts.append(_p(_slab(x0, x1, front, d / 2 - 0.01, base, under), body))
-        parts += _legs(w - 0.02, d - 0.02, base, 0.02, 0.04, body, round_legs=True)
-        parts += _fronts(x0, x1, base, under, front, 2 if w < 1.0 else 3, wood, "door")
-        return ReceptacleModel(parts, [_top_rect(w, d, h)])
+        parts.append(part(slab(x0, x1, front, d / 2 - 0.01, base, under), body))
+        parts += table_legs(w - 0.02, d - 0.02, base, 0.02, 0.04, body, round_legs=True)
+        parts += cabinet_fronts(x0, x1, base, under, front, 2 if w < 1.0 else 3, wood, "door")
+        return ReceptacleModel(parts, [top_rect(w, d, h)])
     plinth = 0.07
     parts += [
-        _p(_slab(x0, x1, front, d / 2 - 0.01, plinth, under), body),
-        _p(_slab(x0 + 0.03, x1 - 0.03, front + 0.03, d / 2 - 0.01, 0.0, plinth), _tint(body, 0.6)),
+        part(slab(x0, x1, front, d / 2 - 0.01, plinth, under), body),
+        part(slab(x0 + 0.03, x1 - 0.03, front + 0.03, d / 2 - 0.01, 0.0, plinth), scaled_color(body, 0.6)),
     ]
     rows = max(3, min(5, round((under - plinth) / 0.2)))
     row_h = (under - plinth) / rows
     if variant == 1:  # the top row is two small drawers
-        parts += _drawer_rows(x0, x1, plinth, under - row_h, front, rows - 1, wood)
-        parts += _fronts(x0, x1, under - row_h, under, front, 2, wood, "knob")
+        parts += drawer_rows(x0, x1, plinth, under - row_h, front, rows - 1, wood)
+        parts += cabinet_fronts(x0, x1, under - row_h, under, front, 2, wood, "knob")
     else:
-        parts += _drawer_rows(x0, x1, plinth, under, front, rows, wood)
-    return ReceptacleModel(parts, [_top_rect(w, d, h)])
+        parts += drawer_rows(x0, x1, plinth, under, front, rows, wood)
+    return ReceptacleModel(parts, [top_rect(w, d, h)])
 
 
 def bench(size: Size, colors: Colors, variant: int) -> ReceptacleModel:
     w, d, h = size
     pad, wood = colors[0], colors[1]
     if variant == 0:  # an upholstered pad on legs
-        parts = [_p(_slab(-w / 2, w / 2, -d / 2, d / 2, h - 0.08, h), pad, FABRIC)]
-        parts += _legs(w, d, h - 0.08, 0.04, 0.045, wood, round_legs=True)
+        parts = [part(slab(-w / 2, w / 2, -d / 2, d / 2, h - 0.08, h), pad, FABRIC)]
+        parts += table_legs(w, d, h - 0.08, 0.04, 0.045, wood, round_legs=True)
     elif variant == 1:  # a wooden slab on two panels
-        parts = [_p(_slab(-w / 2, w / 2, -d / 2, d / 2, h - 0.05, h), wood)]
+        parts = [part(slab(-w / 2, w / 2, -d / 2, d / 2, h - 0.05, h), wood)]
         for sx in (-1, 1):
             x = sx * (w / 2 - 0.12)
-            parts.append(_p(_slab(x - 0.025, x + 0.025, -d / 2 + 0.02, d / 2 - 0.02, 0.0, h - 0.05), wood))
+            parts.append(part(slab(x - 0.025, x + 0.025, -d / 2 + 0.02, d / 2 - 0.02, 0.0, h - 0.05), wood))
     else:  # a storage box with a cushioned lid
         parts = [
-            _p(_slab(-w / 2 + 0.01, w / 2 - 0.01, -d / 2 + 0.01, d / 2 - 0.01, 0.0, h - 0.05), wood),
-            _p(_slab(-w / 2, w / 2, -d / 2, d / 2, h - 0.05, h), pad, FABRIC),
+            part(slab(-w / 2 + 0.01, w / 2 - 0.01, -d / 2 + 0.01, d / 2 - 0.01, 0.0, h - 0.05), wood),
+            part(slab(-w / 2, w / 2, -d / 2, d / 2, h - 0.05, h), pad, FABRIC),
         ]
-        parts += _fronts(-w / 2 + 0.01, w / 2 - 0.01, 0.03, h - 0.06, -d / 2 + 0.01, 2, _tint(wood, 1.1), "knob")
-    return ReceptacleModel(parts, [_top_rect(w, d, h)])
+        parts += cabinet_fronts(
+            -w / 2 + 0.01, w / 2 - 0.01, 0.03, h - 0.06, -d / 2 + 0.01, 2, scaled_color(wood, 1.1), "knob"
+        )
+    return ReceptacleModel(parts, [top_rect(w, d, h)])
 
 
 def _seating(size: Size, colors: Colors, variant: int, seats: int) -> ReceptacleModel:
@@ -260,45 +261,49 @@ def _seating(size: Size, colors: Colors, variant: int, seats: int) -> Receptacle
     arm_top = seat_z + (0.14 if variant == 2 else 0.20)
     base_z = seat_z - seat_t
     parts = [
-        _p(_slab(-w / 2, w / 2, -d / 2, d / 2, leg_h, base_z), fabric, FABRIC),
-        _p(_slab(-w / 2, w / 2, d / 2 - back_d, d / 2, base_z, h), fabric, FABRIC),
+        part(slab(-w / 2, w / 2, -d / 2, d / 2, leg_h, base_z), fabric, FABRIC),
+        part(slab(-w / 2, w / 2, d / 2 - back_d, d / 2, base_z, h), fabric, FABRIC),
     ]
     for sx in (-1, 1):
         x_in, x_out = sx * (w / 2 - arm_w), sx * w / 2
         if variant == 2:  # thin arms
-            parts.append(_p(_slab(x_in, x_out, -d / 2, d / 2 - back_d, base_z, arm_top), fabric, FABRIC))
+            parts.append(part(slab(x_in, x_out, -d / 2, d / 2 - back_d, base_z, arm_top), fabric, FABRIC))
         else:
             roll = arm_w / 2 if variant == 1 else 0.0
-            parts.append(_p(_slab(x_in, x_out, -d / 2, d / 2 - back_d, base_z, arm_top - roll), fabric, FABRIC))
+            parts.append(part(slab(x_in, x_out, -d / 2, d / 2 - back_d, base_z, arm_top - roll), fabric, FABRIC))
             if roll:
-                cylinder = _along(_cylinder(roll, d - back_d, -(d - back_d) / 2, 16), "y")
+                cylinder = along_axis(upright_cylinder(roll, d - back_d, -(d - back_d) / 2, 16), "y")
                 cylinder.apply_translation(((x_in + x_out) / 2, -back_d / 2, arm_top - roll))
-                parts.append(_p(cylinder, fabric, FABRIC))
+                parts.append(part(cylinder, fabric, FABRIC))
         for sy in (-1, 1):
-            leg = _box_on((0.05, 0.05, leg_h), sx * (w / 2 - 0.06), sy * (d / 2 - 0.06), 0)
-            parts.append(_p(leg, legs, METAL if variant == 2 else WOOD))
+            leg = box_on((0.05, 0.05, leg_h), sx * (w / 2 - 0.06), sy * (d / 2 - 0.06), 0)
+            parts.append(part(leg, legs, METAL if variant == 2 else WOOD))
     if variant == 1 and seats == 1:  # wings beside the head
         for sx in (-1, 1):
-            wing = _slab(sx * (w / 2 - arm_w), sx * w / 2, d / 2 - back_d - 0.28, d / 2 - back_d, arm_top, h - 0.08)
-            parts.append(_p(wing, fabric, FABRIC))
+            wing = slab(sx * (w / 2 - arm_w), sx * w / 2, d / 2 - back_d - 0.28, d / 2 - back_d, arm_top, h - 0.08)
+            parts.append(part(wing, fabric, FABRIC))
     inner = w / 2 - arm_w
     back_y = d / 2 - back_d - cushion_d
     cushion_w = 2 * inner / seats
-    seat_color = _tint(fabric, 1.12)
+    seat_color = scaled_color(fabric, 1.12)
     for i in range(seats):
         x0 = -inner + i * cushion_w
-        parts.append(_p(_slab(x0, x0 + cushion_w, -d / 2, back_y, base_z, seat_z), seat_color, FABRIC))
+        parts.append(part(slab(x0, x0 + cushion_w, -d / 2, back_y, base_z, seat_z), seat_color, FABRIC))
         if i:  # a seam between cushions
             parts.append(
-                _deco(_slab(x0 - 0.003, x0 + 0.003, -d / 2, back_y, seat_z, seat_z + 0.002), _tint(fabric, 0.7), FABRIC)
+                decoration(
+                    slab(x0 - 0.003, x0 + 0.003, -d / 2, back_y, seat_z, seat_z + 0.002),
+                    scaled_color(fabric, 0.7),
+                    FABRIC,
+                )
             )
         if cushion_d:
-            back = _superellipsoid(
+            back = superellipsoid(
                 (cushion_w - 0.02, cushion_d, h - seat_z - 0.05),
                 (x0 + cushion_w / 2, back_y + cushion_d / 2, (seat_z + h - 0.05) / 2),
                 0.75,
             )
-            parts.append(_p(_tilted(back, -8, (1, 0, 0), (0, back_y, seat_z)), seat_color, FABRIC))
+            parts.append(part(tilted(back, -8, (1, 0, 0), (0, back_y, seat_z)), seat_color, FABRIC))
     return ReceptacleModel(parts, [Rect(-inner, -d / 2, inner, back_y, seat_z)])
 
 
@@ -321,31 +326,31 @@ def bed(size: Size, colors: Colors, variant: int) -> ReceptacleModel:
     foot_t = 0.05 if variant == 2 else 0.0
     y_foot, y_head = -d / 2 + foot_t, d / 2 - head_t
     material = FABRIC if variant == 1 else WOOD
-    parts = [_p(_slab(-w / 2, w / 2, y_head, d / 2, 0.0, h), frame, material)]
+    parts = [part(slab(-w / 2, w / 2, y_head, d / 2, 0.0, h), frame, material)]
     frame_z = 0.0 if variant == 1 else 0.10
-    parts.append(_p(_slab(-w / 2, w / 2, y_foot, y_head, frame_z, frame_top), frame, material))
+    parts.append(part(slab(-w / 2, w / 2, y_foot, y_head, frame_z, frame_top), frame, material))
     if variant != 1:
-        parts += _legs(w, d - head_t - foot_t, frame_z, 0.02, 0.06, _tint(frame, 0.8))
+        parts += table_legs(w, d - head_t - foot_t, frame_z, 0.02, 0.06, scaled_color(frame, 0.8))
         for p in parts[-4:]:
             p.mesh.apply_translation((0, (foot_t - head_t) / 2, 0))
     if variant == 2:
-        parts.append(_p(_slab(-w / 2, w / 2, -d / 2, y_foot, 0.0, top + 0.12), frame))
+        parts.append(part(slab(-w / 2, w / 2, -d / 2, y_foot, 0.0, top + 0.12), frame))
     mx, m_y0 = w / 2 - 0.025, y_foot + 0.015
-    sheet = _tint(bedding, 1.15) if max(bedding) < 0.8 else (0.94, 0.94, 0.92)
-    parts.append(_p(_slab(-mx, mx, m_y0, y_head - 0.01, frame_top, mattress_top), sheet, FABRIC))
+    sheet = scaled_color(bedding, 1.15) if max(bedding) < 0.8 else (0.94, 0.94, 0.92)
+    parts.append(part(slab(-mx, mx, m_y0, y_head - 0.01, frame_top, mattress_top), sheet, FABRIC))
     # The duvet covers all but the pillows' end and drapes over the sides and the foot.
     y_fold, dx, d_y0 = y_head - 0.52, mx + 0.012, m_y0 - 0.012
-    parts.append(_p(_slab(-dx, dx, d_y0, y_fold, mattress_top, top), bedding, FABRIC))
-    parts.append(_p(_slab(-dx, dx, d_y0, m_y0, mattress_top - 0.17, mattress_top), bedding, FABRIC))
+    parts.append(part(slab(-dx, dx, d_y0, y_fold, mattress_top, top), bedding, FABRIC))
+    parts.append(part(slab(-dx, dx, d_y0, m_y0, mattress_top - 0.17, mattress_top), bedding, FABRIC))
     for sx in (-1, 1):
-        parts.append(_p(_slab(sx * mx, sx * dx, d_y0, y_fold, mattress_top - 0.17, mattress_top), bedding, FABRIC))
-    parts.append(_p(_slab(-dx, dx, y_fold, y_fold + 0.12, mattress_top, top + 0.012), sheet, FABRIC))
+        parts.append(part(slab(sx * mx, sx * dx, d_y0, y_fold, mattress_top - 0.17, mattress_top), bedding, FABRIC))
+    parts.append(part(slab(-dx, dx, y_fold, y_fold + 0.12, mattress_top, top + 0.012), sheet, FABRIC))
     pillows = 1 if w < 1.25 else 2
     pillow_w = min(0.65, (2 * mx - 0.06) / pillows - 0.04)
     for i in range(pillows):
         x = (i - (pillows - 1) / 2) * (pillow_w + 0.04)
-        pillow = _superellipsoid((pillow_w, 0.36, 0.16), (x, y_head - 0.22, mattress_top + 0.05), 0.7)
-        parts.append(_p(pillow, sheet, FABRIC))
+        pillow = superellipsoid((pillow_w, 0.36, 0.16), (x, y_head - 0.22, mattress_top + 0.05), 0.7)
+        parts.append(part(pillow, sheet, FABRIC))
     surface = Rect(-mx + 0.04, m_y0 + 0.03, mx - 0.04, y_fold - 0.02, top)
     return ReceptacleModel(parts, [surface])
 
@@ -358,18 +363,18 @@ def kitchen_counter(size: Size, colors: Colors, variant: int) -> ReceptacleModel
     top_t = 0.03 if variant == 3 else 0.04
     plinth, under, front = 0.1, h - top_t, -d / 2 + 0.03  # handles stay within the worktop
     parts = [
-        _p(_slab(-w / 2, w / 2, front + 0.05, d / 2, 0.0, plinth), _DARK, PLASTIC),
-        _p(_slab(-w / 2, w / 2, front, d / 2, plinth, under), fronts, PAINT),
-        _p(_slab(-w / 2, w / 2, -d / 2, d / 2, under, h), worktop, STONE),
+        part(slab(-w / 2, w / 2, front + 0.05, d / 2, 0.0, plinth), DARK, PLASTIC),
+        part(slab(-w / 2, w / 2, front, d / 2, plinth, under), fronts, PAINT),
+        part(slab(-w / 2, w / 2, -d / 2, d / 2, under, h), worktop, STONE),
     ]
     doors = max(1, round(w / 0.55))
     if variant == 3:
-        parts += _fronts(-w / 2, w / 2, plinth, under, front, doors, fronts, "door", PAINT)
+        parts += cabinet_fronts(-w / 2, w / 2, plinth, under, front, doors, fronts, "door", PAINT)
     else:
-        parts += _fronts(-w / 2, w / 2, under - 0.16, under, front, doors, fronts, "bar", PAINT)
-        parts += _fronts(-w / 2, w / 2, plinth, under - 0.16, front, doors, fronts, "door", PAINT)
+        parts += cabinet_fronts(-w / 2, w / 2, under - 0.16, under, front, doors, fronts, "bar", PAINT)
+        parts += cabinet_fronts(-w / 2, w / 2, plinth, under - 0.16, front, doors, fronts, "door", PAINT)
     if variant == 0:
-        return ReceptacleModel(parts, [_top_rect(w, d, h)])
+        return ReceptacleModel(parts, [top_rect(w, d, h)])
     # The fixture's span along x; the surfaces are the worktop left and right of it.
     if variant == 3:  # the basin to the left, the rest of the top free
         span = min(0.44, 0.5 * w)
@@ -381,28 +386,32 @@ def kitchen_counter(size: Size, colors: Colors, variant: int) -> ReceptacleModel
     y0, y1 = -d / 2 + 0.06, d / 2 - 0.08
     if variant == 1:  # a steel sink and a tap
         parts += [
-            _deco(_slab(x0, x1, y0, y1, h, h + 0.002), _METAL, METAL),
-            _deco(_slab(x0 + 0.03, x1 - 0.03, y0 + 0.03, y1 - 0.03, h + 0.002, h + 0.003), (0.32, 0.33, 0.35), METAL),
+            decoration(slab(x0, x1, y0, y1, h, h + 0.002), GREY_METAL, METAL),
+            decoration(
+                slab(x0 + 0.03, x1 - 0.03, y0 + 0.03, y1 - 0.03, h + 0.002, h + 0.003), (0.32, 0.33, 0.35), METAL
+            ),
         ]
     elif variant == 2:  # a glass hob with four rings
-        parts.append(_deco(_slab(x0, x1, y0, y1, h, h + 0.004), _DARK, GLASS))
+        parts.append(decoration(slab(x0, x1, y0, y1, h, h + 0.004), DARK, GLASS))
         for rx in (-1, 1):
             for ry in (-1, 1):
-                ring = _cylinder(0.075, 0.001, h + 0.004, 20).apply_translation(
+                ring = upright_cylinder(0.075, 0.001, h + 0.004, 20).apply_translation(
                     (cx + rx * span / 4, (y0 + y1) / 2 + ry * (y1 - y0) / 4, 0)
                 )
-                parts.append(_deco(ring, (0.25, 0.25, 0.27), GLASS))
+                parts.append(decoration(ring, (0.25, 0.25, 0.27), GLASS))
     else:  # a vessel basin on the vanity
         r = min(span / 2, d / 2 - 0.05)
-        basin = _revolved([0.6 * r, r, r - 0.012, 0.55 * r], [h, h + 0.13, h + 0.13, h + 0.02], 28)
-        parts.append(_deco(basin.apply_translation((cx, -0.01, 0)), _WHITE, CERAMIC))
+        basin = revolved([0.6 * r, r, r - 0.012, 0.55 * r], [h, h + 0.13, h + 0.13, h + 0.02], 28)
+        parts.append(decoration(basin.apply_translation((cx, -0.01, 0)), WHITE, CERAMIC))
     tap_y = y1 + 0.03 if variant != 3 else d / 2 - 0.06
     if variant != 2:
         parts += [
-            _deco(
-                _cylinder(0.014, 0.3 if variant == 1 else 0.22, h, 12).apply_translation((cx, tap_y, 0)), _METAL, METAL
+            decoration(
+                upright_cylinder(0.014, 0.3 if variant == 1 else 0.22, h, 12).apply_translation((cx, tap_y, 0)),
+                GREY_METAL,
+                METAL,
             ),
-            _deco(_slab(cx - 0.012, cx + 0.012, tap_y - 0.16, tap_y, h + 0.2, h + 0.225), _METAL, METAL),
+            decoration(slab(cx - 0.012, cx + 0.012, tap_y - 0.16, tap_y, h + 0.2, h + 0.225), GREY_METAL, METAL),
         ]
     rects = [Rect(-w / 2, -d / 2, x0 - 0.02, d / 2, h), Rect(x1 + 0.02, -d / 2, w / 2, d / 2, h)]
     return ReceptacleModel(parts, [r for r in rects if r.x1 - r.x0 >= 0.2])
@@ -414,24 +423,26 @@ def shelf(size: Size, colors: Colors, variant: int) -> ReceptacleModel:
     wood, frame = colors
     if variant == 2:  # low: side panels, boards between them, the top board over all
         t = 0.02
-        parts = [_p(_slab(sx * (w / 2 - t), sx * w / 2, -d / 2, d / 2, 0.0, h - t), wood) for sx in (-1, 1)]
-        boards, rects = _boards(w / 2 - t, -d / 2, d / 2, _even_tops(0.06, h, 0.36), t, wood)
-        boards[-1] = _p(_slab(-w / 2, w / 2, -d / 2, d / 2, h - t, h), wood)  # the top board covers the sides
-        rects[-1] = _top_rect(w, d, h)
+        parts = [part(slab(sx * (w / 2 - t), sx * w / 2, -d / 2, d / 2, 0.0, h - t), wood) for sx in (-1, 1)]
+        boards, rects = shelf_boards(w / 2 - t, -d / 2, d / 2, even_tops(0.06, h, 0.36), t, wood)
+        boards[-1] = part(slab(-w / 2, w / 2, -d / 2, d / 2, h - t, h), wood)  # the top board covers the sides
+        rects[-1] = top_rect(w, d, h)
         return ReceptacleModel(parts + boards, rects)
     metal = variant == 1
     post, t = (0.025, 0.015) if metal else (0.035, 0.025)
     material = METAL if metal else WOOD
-    post_color = frame if not metal else _METAL
+    post_color = frame if not metal else GREY_METAL
     parts = []
-    for sx, sy in _CORNERS:
+    for sx, sy in CORNERS:
         x, y = sx * (w / 2 - post / 2), sy * (d / 2 - post / 2)
         mesh = (
-            _cylinder(post / 2, h, 0.0, 10).apply_translation((x, y, 0)) if metal else _box_on((post, post, h), x, y, 0)
+            upright_cylinder(post / 2, h, 0.0, 10).apply_translation((x, y, 0))
+            if metal
+            else box_on((post, post, h), x, y, 0)
         )
-        parts.append(_p(mesh, post_color, material))
-    board_color = _METAL if metal else wood
-    boards, rects = _boards(w / 2 - post, -d / 2, d / 2, _even_tops(0.10, h, 0.38), t, board_color, material)
+        parts.append(part(mesh, post_color, material))
+    board_color = GREY_METAL if metal else wood
+    boards, rects = shelf_boards(w / 2 - post, -d / 2, d / 2, even_tops(0.10, h, 0.38), t, board_color, material)
     return ReceptacleModel(parts + boards, rects)
 
 
@@ -440,19 +451,19 @@ def bookshelf(size: Size, colors: Colors, variant: int) -> ReceptacleModel:
     w, d, h = size
     wood, back = colors
     t = 0.02
-    parts = [_p(_slab(sx * (w / 2 - t), sx * w / 2, -d / 2, d / 2, 0.0, h - t), wood) for sx in (-1, 1)]
-    parts.append(_p(_slab(-w / 2 + t, w / 2 - t, d / 2 - 0.01, d / 2, 0.0, h - t), back))
-    parts.append(_p(_slab(-w / 2 + t, w / 2 - t, -d / 2 + 0.02, d / 2 - 0.01, 0.0, 0.06), _tint(wood, 0.8)))
+    parts = [part(slab(sx * (w / 2 - t), sx * w / 2, -d / 2, d / 2, 0.0, h - t), wood) for sx in (-1, 1)]
+    parts.append(part(slab(-w / 2 + t, w / 2 - t, d / 2 - 0.01, d / 2, 0.0, h - t), back))
+    parts.append(part(slab(-w / 2 + t, w / 2 - t, -d / 2 + 0.02, d / 2 - 0.01, 0.0, 0.06), scaled_color(wood, 0.8)))
     bottom = 0.08
     if variant == 1:
         bottom = 0.72
-        parts.append(_p(_slab(-w / 2 + t, w / 2 - t, -d / 2 + 0.01, d / 2 - 0.01, 0.06, bottom - t), wood))
-        parts += _fronts(-w / 2 + t, w / 2 - t, 0.06, bottom - t, -d / 2 + 0.01, 2, wood, "knob")
-    boards, rects = _boards(
-        w / 2 - t, -d / 2, d / 2 - 0.01, _even_tops(bottom, h, 0.30 if variant == 2 else 0.34), t, wood
+        parts.append(part(slab(-w / 2 + t, w / 2 - t, -d / 2 + 0.01, d / 2 - 0.01, 0.06, bottom - t), wood))
+        parts += cabinet_fronts(-w / 2 + t, w / 2 - t, 0.06, bottom - t, -d / 2 + 0.01, 2, wood, "knob")
+    boards, rects = shelf_boards(
+        w / 2 - t, -d / 2, d / 2 - 0.01, even_tops(bottom, h, 0.30 if variant == 2 else 0.34), t, wood
     )
-    boards[-1] = _p(_slab(-w / 2, w / 2, -d / 2, d / 2, h - t, h), wood)  # the top board covers the sides
-    rects[-1] = _top_rect(w, d, h)
+    boards[-1] = part(slab(-w / 2, w / 2, -d / 2, d / 2, h - t, h), wood)  # the top board covers the sides
+    rects[-1] = top_rect(w, d, h)
     return ReceptacleModel(parts + boards, rects)
 
 
@@ -461,25 +472,25 @@ def pantry(size: Size, colors: Colors, variant: int) -> ReceptacleModel:
     w, d, h = size
     fronts, inside = colors
     t = 0.02
-    parts = [_p(_slab(sx * (w / 2 - t), sx * w / 2, -d / 2, d / 2, 0.0, h), fronts, PAINT) for sx in (-1, 1)]
+    parts = [part(slab(sx * (w / 2 - t), sx * w / 2, -d / 2, d / 2, 0.0, h), fronts, PAINT) for sx in (-1, 1)]
     parts += [
-        _p(_slab(-w / 2 + t, w / 2 - t, d / 2 - 0.015, d / 2, 0.0, h - t), inside),
-        _p(_slab(-w / 2 + t, w / 2 - t, -d / 2, d / 2, h - t, h), fronts, PAINT),
-        _p(_slab(-w / 2 + t, w / 2 - t, -d / 2 + 0.04, d / 2 - 0.015, 0.0, 0.08), _DARK, PLASTIC),
+        part(slab(-w / 2 + t, w / 2 - t, d / 2 - 0.015, d / 2, 0.0, h - t), inside),
+        part(slab(-w / 2 + t, w / 2 - t, -d / 2, d / 2, h - t, h), fronts, PAINT),
+        part(slab(-w / 2 + t, w / 2 - t, -d / 2 + 0.04, d / 2 - 0.015, 0.0, 0.08), DARK, PLASTIC),
     ]
     x_half, y0, y1 = w / 2 - t, -d / 2, d / 2 - 0.015
     if variant == 0:
         niche0 = round(0.45 * h, 3)
         niche1 = niche0 + 0.5
         parts += [
-            _p(_slab(-x_half, x_half, y0 + 0.01, y1, 0.08, niche0), fronts, PAINT),
-            _p(_slab(-x_half, x_half, y0 + 0.01, y1, niche1, h - t), fronts, PAINT),
+            part(slab(-x_half, x_half, y0 + 0.01, y1, 0.08, niche0), fronts, PAINT),
+            part(slab(-x_half, x_half, y0 + 0.01, y1, niche1, h - t), fronts, PAINT),
         ]
-        parts += _fronts(-x_half, x_half, 0.08, niche0, y0 + 0.01, 2 if w > 0.6 else 1, fronts, "door", PAINT)
-        parts += _fronts(-x_half, x_half, niche1, h - t, y0 + 0.01, 2 if w > 0.6 else 1, fronts, "door", PAINT)
-        return ReceptacleModel(parts, [Rect(-x_half, y0, x_half, y1, niche0, niche1 - niche0), _top_rect(w, d, h)])
-    boards, rects = _boards(x_half, y0, y1, _even_tops(0.10, h, 0.38), t, inside)
-    rects[-1] = _top_rect(w, d, h)  # the cabinet's top board is the last one
+        parts += cabinet_fronts(-x_half, x_half, 0.08, niche0, y0 + 0.01, 2 if w > 0.6 else 1, fronts, "door", PAINT)
+        parts += cabinet_fronts(-x_half, x_half, niche1, h - t, y0 + 0.01, 2 if w > 0.6 else 1, fronts, "door", PAINT)
+        return ReceptacleModel(parts, [Rect(-x_half, y0, x_half, y1, niche0, niche1 - niche0), top_rect(w, d, h)])
+    boards, rects = shelf_boards(x_half, y0, y1, even_tops(0.10, h, 0.38), t, inside)
+    rects[-1] = top_rect(w, d, h)  # the cabinet's top board is the last one
     return ReceptacleModel(parts + boards[:-1], rects)
 
 
@@ -488,16 +499,16 @@ def window_sill(size: Size, colors: Colors, variant: int) -> ReceptacleModel:
     w, d, h = size
     board_t = 0.035 if variant == 0 else 0.05
     material = PAINT if variant == 0 else STONE
-    parts = [_p(_slab(-w / 2, w / 2, -d / 2, d / 2, h - board_t, h), colors[0], material)]
+    parts = [part(slab(-w / 2, w / 2, -d / 2, d / 2, h - board_t, h), colors[0], material)]
     if variant == 0:  # an apron on the wall under the board
         parts.append(
-            _p(
-                _slab(-w / 2 + 0.05, w / 2 - 0.05, d / 2 - 0.02, d / 2, h - board_t - 0.07, h - board_t),
+            part(
+                slab(-w / 2 + 0.05, w / 2 - 0.05, d / 2 - 0.02, d / 2, h - board_t - 0.07, h - board_t),
                 colors[0],
                 PAINT,
             )
         )
-    return ReceptacleModel(parts, [_top_rect(w, d, h)])
+    return ReceptacleModel(parts, [top_rect(w, d, h)])
 
 
 def mantle(size: Size, colors: Colors, variant: int) -> ReceptacleModel:
@@ -512,25 +523,25 @@ def mantle(size: Size, colors: Colors, variant: int) -> ReceptacleModel:
     x_in, x_out = w / 2 - overhang - side, w / 2 - overhang
     y_front = -d / 2 + overhang
     material = STONE if variant == 1 else PAINT
-    parts = [_p(_slab(-w / 2, w / 2, -d / 2, d / 2, under, h), shelf_color if variant == 1 else surround, WOOD)]
+    parts = [part(slab(-w / 2, w / 2, -d / 2, d / 2, under, h), shelf_color if variant == 1 else surround, WOOD)]
     for sx in (-1, 1):
-        parts.append(_p(_slab(sx * x_in, sx * x_out, y_front, d / 2, 0.0, under), surround, material))
+        parts.append(part(slab(sx * x_in, sx * x_out, y_front, d / 2, 0.0, under), surround, material))
     opening_top = under - frieze
-    parts.append(_p(_slab(-x_in, x_in, y_front, d / 2, opening_top, under), surround, material))
+    parts.append(part(slab(-x_in, x_in, y_front, d / 2, opening_top, under), surround, material))
     # The firebox: a black back, black cheeks, and a floor that slopes up to the back.
     back_y = d / 2 - 0.03
-    parts.append(_p(_slab(-x_in, x_in, back_y, d / 2, 0.0, opening_top), _DARK, STONE))
+    parts.append(part(slab(-x_in, x_in, back_y, d / 2, 0.0, opening_top), DARK, STONE))
     for sx in (-1, 1):
         parts.append(
-            _deco(_slab(sx * (x_in - 0.004), sx * x_in, y_front + 0.01, back_y, 0.0, opening_top), _DARK, STONE)
+            decoration(slab(sx * (x_in - 0.004), sx * x_in, y_front + 0.01, back_y, 0.0, opening_top), DARK, STONE)
         )
     depth = back_y - (y_front + 0.01)
-    floor = _hull(
+    floor = hull_mesh(
         [[x, y, 0.0] for x in (-x_in, x_in) for y in (y_front + 0.01, back_y)]
         + [[x, back_y, 0.8 * depth] for x in (-x_in, x_in)]
     )
-    parts.append(_p(floor, (0.12, 0.11, 0.10), STONE))
-    return ReceptacleModel(parts, [_top_rect(w, d, h)])
+    parts.append(part(floor, (0.12, 0.11, 0.10), STONE))
+    return ReceptacleModel(parts, [top_rect(w, d, h)])
 
 
 RECEPTACLE_BUILDERS: dict[str, Callable[[Size, Colors, int], ReceptacleModel]] = {

@@ -12,7 +12,7 @@ Conventions
   id for objects, LABEL_FLOOR (-1), LABEL_WALL (-2), LABEL_CEILING (-3), LABEL_NOTHING (0).
 - Lights cast no shadows, so hiding an object changes only the pixels the object covered.
 
-Constructing a SimWorld raises RenderDeviceError (from spfactory.sim.device, re-exported
+Constructing a SimWorld raises RenderDeviceError (from spfactory.sim.render.device, re-exported
 here) with instructions when SAPIEN finds no Vulkan device.
 """
 

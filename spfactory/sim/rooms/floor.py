@@ -16,32 +16,28 @@ RASTER = 0.05  # cell size of the free-floor check, metres
 PLACEMENT_TRIES = 60
 
 
-# ---------------------------------------------------------------------------------------------
-# Geometry helpers: (2, 3) bounds [min, max] and 2D boxes (x0, y0, x1, y1).
-
-
-def _yawed_bounds(local: np.ndarray, yaw_deg: float) -> np.ndarray:
+def yawed_bounds(local: np.ndarray, yaw_deg: float) -> np.ndarray:
     """(2, 3) world-axis bounds, relative to the origin, of local (2, 3) bounds after a yaw."""
     corners = np.array([[x, y] for x in local[:, 0] for y in local[:, 1]])
     xy = rotate_xy(corners, yaw_deg)
     return np.array([[*xy.min(axis=0), local[0, 2]], [*xy.max(axis=0), local[1, 2]]])
 
 
-def _gap(a: np.ndarray, b: np.ndarray) -> float:
+def box_gap(a: np.ndarray, b: np.ndarray) -> float:
     """How far apart 2D boxes a and b (each (x0, y0, x1, y1)) are; negative when they overlap."""
     return float(max(b[0] - a[2], a[0] - b[2], b[1] - a[3], a[1] - b[3]))
 
 
-def _rects_overlap(a: Rect, b: Rect, gap: float = 0.0) -> bool:
-    return _gap(np.array([a.x0, a.y0, a.x1, a.y1]), np.array([b.x0, b.y0, b.x1, b.y1])) < gap
+def rects_overlap(a: Rect, b: Rect, gap: float = 0.0) -> bool:
+    return box_gap(np.array([a.x0, a.y0, a.x1, a.y1]), np.array([b.x0, b.y0, b.x1, b.y1])) < gap
 
 
-def _as_bounds(world: np.ndarray) -> Bounds:
+def as_bounds(world: np.ndarray) -> Bounds:
     lo, hi = world
     return (tuple(float(v) for v in lo), tuple(float(v) for v in hi))
 
 
-def _footprint(bounds: Bounds | np.ndarray) -> np.ndarray:
+def footprint_box(bounds: Bounds | np.ndarray) -> np.ndarray:
     (x0, y0, _), (x1, y1, _) = bounds
     return np.array([x0, y0, x1, y1], dtype=np.float64)
 

@@ -12,15 +12,15 @@ from spfactory.sim.catalog import RECEPTACLE_CATEGORIES
 from spfactory.sim.meshes.models import sample_colors
 from spfactory.sim.rooms.floor import (
     PLACEMENT_TRIES,
-    _footprint,
-    _gap,
-    _rects_overlap,
-    _yawed_bounds,
     blocks_robot,
+    box_gap,
     floor_regions,
+    footprint_box,
     free_floor,
+    rects_overlap,
+    yawed_bounds,
 )
-from spfactory.sim.rooms.groups import GROUPS, Group, Piece, _Context, _sized
+from spfactory.sim.rooms.groups import GROUPS, Context, Group, Piece, sized
 from spfactory.sim.rooms.types import RoomType
 from spfactory.sim.rooms.walls import WALLS, place_doors, wall_face, wall_length
 from spfactory.sim.scene import Opening, Rect, Room, parts_bounds, pose_matrix, rotate_xy
@@ -33,10 +33,6 @@ WALL_GAP = 0.01  # pieces against a wall stand this far from it
 LAYOUT_ATTEMPTS = 12
 
 
-# ---------------------------------------------------------------------------------------------
-# Placing groups.
-
-
 @dataclass
 class _Placed:
     piece: Piece
@@ -47,7 +43,7 @@ class _Placed:
 
     @property
     def footprint(self) -> np.ndarray:
-        return _footprint(self.bounds)
+        return footprint_box(self.bounds)
 
     @property
     def blocks(self) -> bool:
@@ -59,7 +55,7 @@ class _Placed:
 
 
 def _piece_bounds(piece: Piece, yaw: float) -> np.ndarray:
-    return _yawed_bounds(parts_bounds(piece.parts), yaw)
+    return yawed_bounds(parts_bounds(piece.parts), yaw)
 
 
 class RoomLayout:
@@ -147,15 +143,15 @@ class RoomLayout:
             if z1 > room.wall_height - 0.05:
                 return False
             box = Rect(x0, y0, x1, y1, 0.0)
-            if any(_rects_overlap(box, d.keep_clear) for d in self.doors):
+            if any(rects_overlap(box, d.keep_clear) for d in self.doors):
                 return False
             if any(self._blocks_window(c, w) for w in self.windows):
                 return False
             for other in self.placed:
                 if c.blocks and other.blocks:
-                    if _gap(c.footprint, other.footprint) < WALKING_CLEARANCE - 1e-9:
+                    if box_gap(c.footprint, other.footprint) < WALKING_CLEARANCE - 1e-9:
                         return False
-                elif _gap(c.footprint, other.footprint) < 0 and _z_overlap(c.bounds, other.bounds):
+                elif box_gap(c.footprint, other.footprint) < 0 and _z_overlap(c.bounds, other.bounds):
                     return False
         footprints = [p.footprint for p in (*self.placed, *candidate) if p.blocks]
         return floor_regions(free_floor(room, footprints)) == 1
@@ -169,7 +165,7 @@ class RoomLayout:
         overlaps = lo[along] < window.end + 0.05 and hi[along] > window.start - 0.05
         return bool(near and overlaps and hi[2] > window.bottom - 0.03 and lo[2] < window.top + 0.05)
 
-    def add_windows(self, rt: RoomType, ctx: _Context) -> None:
+    def add_windows(self, rt: RoomType, ctx: Context) -> None:
         """Windows on free stretches of wall, some with a sill (a receptacle) under them."""
         rng = self.rng
         count = int(rng.integers(rt.windows[0], rt.windows[1] + 1))
@@ -206,13 +202,13 @@ class RoomLayout:
             return None
         return window
 
-    def _sill(self, window: Opening, ctx: _Context) -> list[_Placed]:
+    def _sill(self, window: Opening, ctx: Context) -> list[_Placed]:
         """A sill a little wider than the window, flush with the wall under it (if it fits)."""
         width = window.end - window.start + 0.1
         lo, hi = RECEPTACLE_CATEGORIES["window sill"].width
         if not lo <= width <= hi:
             return []
-        variant, (_, depth, _) = _sized("window sill", ctx)
+        variant, (_, depth, _) = sized("window sill", ctx)
         sill = Piece("window sill", (width, depth, window.bottom), sample_colors("window sill", ctx.rng), variant)
         yaw, along, at_max = WALLS[window.wall]
         across = 1 - along
@@ -229,7 +225,7 @@ def _z_overlap(a: np.ndarray, b: np.ndarray) -> bool:
     return bool(a[0][2] < b[1][2] and b[0][2] < a[1][2])
 
 
-def _furnish(rt: RoomType, rng: np.random.Generator, wall_height: float) -> RoomLayout:
+def furnish_new_room(rt: RoomType, rng: np.random.Generator, wall_height: float) -> RoomLayout:
     """A room of this type with its program placed, then its windows; tries new room sizes
     (and doors) until the whole program fits."""
     for attempt in range(LAYOUT_ATTEMPTS):
@@ -255,7 +251,7 @@ def furnish_room(
     `attempts` (with `partial`, the last try is kept as it is)."""
     for attempt in range(attempts):
         layout = RoomLayout(room, rt, doors, rng, window_walls)
-        ctx = _Context(rng, room, sample_colors("table", rng), {})
+        ctx = Context(rng, room, sample_colors("table", rng), {})
         complete = _place_program(rt, layout, ctx)
         if complete or (partial and attempt == attempts - 1):
             if not complete:
@@ -265,7 +261,7 @@ def furnish_room(
     return None
 
 
-def _place_program(rt: RoomType, layout: RoomLayout, ctx: _Context) -> bool:
+def _place_program(rt: RoomType, layout: RoomLayout, ctx: Context) -> bool:
     """Place the program's groups in order; False as soon as a required one fits nowhere."""
     for entry in rt.program:
         if ctx.rng.random() >= entry.probability:

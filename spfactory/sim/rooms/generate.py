@@ -20,13 +20,16 @@ MAX_PLACEMENT_HEIGHT; trash cans stand on the floor, only in the rooms appendix 
 names (catalog.TRASH_CAN_ROOMS). A bathroom vanity is a kitchen counter (its "vanity"
 variant): HSSD calls both "counter" and the paper's tables know no other counter.
 
-`furnish_room` furnishes a given rectangle with given doors and doorways by a room type's
-program, and `furnished_scene` turns furnished rooms (one, or a home's: spfactory.sim.homes) into
-a SceneSpec: objects shared out over the rooms, clutter, walls with their openings, lighting.
+Where each part lives in `spfactory.sim.rooms`: `types` (room types, programs), `groups`
+(furniture groups), `walls` (doors, windows), `floor` (bounds, the free floor), `furnish`
+(`furnish_room` furnishes a given rectangle with given doors and doorways by a room type's
+program), `objects` (objects and clutter on surfaces), `lighting`; here, `furnished_scene` turns
+furnished rooms (one, or a home's: `homes`) into a SceneSpec: objects shared out over the rooms,
+clutter, walls with their openings, lighting.
 
 Everything is drawn from one generator seeded by (scene id, seed), in a fixed order, so the
 same (scene id, seed, categories, room type) gives the same scene. Plain python/numpy:
-`spfactory.sim.world` turns the SceneSpec into a SAPIEN scene.
+`spfactory.sim.render.world` turns the SceneSpec into a SAPIEN scene.
 """
 
 from __future__ import annotations
@@ -39,11 +42,11 @@ import numpy as np
 
 from spfactory.sim.catalog import FLOOR, OBJECT_CATEGORIES, VALID_RECEPTACLES
 from spfactory.sim.meshes.models import jitter_color
-from spfactory.sim.rooms.floor import _as_bounds
-from spfactory.sim.rooms.furnish import RoomLayout, _furnish
+from spfactory.sim.rooms.floor import as_bounds
+from spfactory.sim.rooms.furnish import RoomLayout, furnish_new_room
 from spfactory.sim.rooms.groups import program_receptacles
 from spfactory.sim.rooms.lighting import random_lighting
-from spfactory.sim.rooms.objects import _desk_monitors, _place_clutter, _place_room_objects
+from spfactory.sim.rooms.objects import desk_monitors, place_clutter, place_room_objects
 from spfactory.sim.rooms.types import ROOM_TYPES, RoomType, belongs
 from spfactory.sim.rooms.walls import RoomFinish, room_shell
 from spfactory.sim.scene import (
@@ -59,10 +62,6 @@ from spfactory.sim.scene import (
 )
 
 log = logging.getLogger(__name__)
-
-
-# ---------------------------------------------------------------------------------------------
-# The scene.
 
 
 def room_types_for(categories: Sequence[str], weights: Mapping[str, float] | None = None) -> dict[str, float]:
@@ -103,7 +102,7 @@ def generate_scene(
     categories = checked_categories(categories, clutter)
     rng = scene_rng(scene_id, seed)
     rt = _room_type(room_type, categories, room_type_weights, rng)
-    layout = _furnish(rt, rng, float(rng.uniform(2.4, 2.7)))
+    layout = furnish_new_room(rt, rng, float(rng.uniform(2.4, 2.7)))
     return furnished_scene(scene_id, seed, layout.room, [layout], rng, categories, num_objects, clutter, rt.name)
 
 
@@ -145,12 +144,12 @@ def furnished_scene(
     occupied: dict[tuple[int, int], list[np.ndarray]] = {}
     clutter_bodies: list[Body] = []
     for layout, mine in zip(layouts, per_room, strict=True):
-        clutter_bodies += _desk_monitors(mine, occupied, layout.room_type, rng, start=len(clutter_bodies))
+        clutter_bodies += desk_monitors(mine, occupied, layout.room_type, rng, start=len(clutter_bodies))
     objects = _share_objects(layouts, per_room, categories, num_objects, occupied, rng)
     if len(objects) < num_objects:
         log.warning("scene %s seed %d: placed %d of %d objects", scene_id, seed, len(objects), num_objects)
     for layout, mine in zip(layouts, per_room, strict=True):
-        clutter_bodies += _place_clutter(mine, occupied, layout.room_type, clutter, rng, start=len(clutter_bodies))
+        clutter_bodies += place_clutter(mine, occupied, layout.room_type, clutter, rng, start=len(clutter_bodies))
     finishes = []
     for layout in layouts:
         rt = layout.room_type
@@ -196,9 +195,9 @@ def _share_objects(
     areas = np.array([layouts[i].room.width * layouts[i].room.depth for i in holders])
     quota = rng.multinomial(num_objects, areas / areas.sum())
     for i, count in zip(holders, quota, strict=True):
-        _place_room_objects(layouts[i], per_room[i], categories, int(count), occupied, rng, placed)
+        place_room_objects(layouts[i], per_room[i], categories, int(count), occupied, rng, placed)
     for i in rng.permutation(holders) if len(placed) < num_objects and len(holders) > 1 else ():
-        _place_room_objects(layouts[i], per_room[i], categories, num_objects - len(placed), occupied, rng, placed)
+        place_room_objects(layouts[i], per_room[i], categories, num_objects - len(placed), occupied, rng, placed)
     return placed
 
 
@@ -235,10 +234,8 @@ def _specs(layout: RoomLayout, receptacles: list[ReceptacleSpec], furniture: lis
                 surfaces.append(world)
             rid = len(receptacles) + 1
             group = group_offset + p.group
-            spec = ReceptacleSpec(
-                rid, piece.category, piece.shape, p.pose, tuple(surfaces), _as_bounds(p.bounds), group
-            )
+            spec = ReceptacleSpec(rid, piece.category, piece.shape, p.pose, tuple(surfaces), as_bounds(p.bounds), group)
             receptacles.append(spec)
         else:
             name = f"{piece.category}-{len(furniture)}"
-            furniture.append(Body(name, LABEL_CLUTTER, piece.shape, p.pose, _as_bounds(p.bounds)))
+            furniture.append(Body(name, LABEL_CLUTTER, piece.shape, p.pose, as_bounds(p.bounds)))

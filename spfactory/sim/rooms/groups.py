@@ -11,11 +11,8 @@ from spfactory.sim.catalog import FURNITURE, RECEPTACLE_CATEGORIES, ClutterCateg
 from spfactory.sim.meshes.models import ProceduralShape, category_of, sample_colors, sample_size, sample_variant
 from spfactory.sim.meshes.receptacles import build_receptacle
 from spfactory.sim.rooms.types import ROOM_TYPES
-from spfactory.sim.rooms.walls import _OPPOSITE
+from spfactory.sim.rooms.walls import OPPOSITE
 from spfactory.sim.scene import Colors, Part, Rect, Room, Size, rotate_xy
-
-# ---------------------------------------------------------------------------------------------
-# Furniture groups: pieces in a group frame whose back (+y) is the wall.
 
 
 @dataclass
@@ -59,14 +56,14 @@ class Group:
 
 
 @dataclass
-class _Context:
+class Context:
     rng: np.random.Generator
     room: Room
     wood: Colors  # the room's furniture wood, shared by pieces that belong together
     group_walls: dict[str, str]  # wall each placed group's back is at
 
 
-def _sized(category: str, ctx: _Context, variant: int | None = None, **limits: Range) -> tuple[int, Size]:
+def sized(category: str, ctx: Context, variant: int | None = None, **limits: Range) -> tuple[int, Size]:
     """A variant and a size of a category, the size optionally limited (e.g. width=(1.0, 1.4))."""
     cat = category_of(category)
     if variant is None:
@@ -81,29 +78,29 @@ def _sized(category: str, ctx: _Context, variant: int | None = None, **limits: R
 
 
 def _piece(
-    category: str, ctx: _Context, colors: Colors | None = None, variant: int | None = None, **limits: Range
+    category: str, ctx: Context, colors: Colors | None = None, variant: int | None = None, **limits: Range
 ) -> Piece:
-    variant, size = _sized(category, ctx, variant, **limits)
+    variant, size = sized(category, ctx, variant, **limits)
     return Piece(category, size, colors or sample_colors(category, ctx.rng), variant)
 
 
-def _single(category: str, **limits: Range) -> Callable[[_Context], Group]:
+def _single(category: str, **limits: Range) -> Callable[[Context], Group]:
     """A group of one piece against a wall."""
 
-    def build(ctx: _Context) -> Group:
+    def build(ctx: Context) -> Group:
         colors = ctx.wood if category in ("chest of drawers", "bookshelf", "shelf") and ctx.rng.random() < 0.5 else None
         return Group(category, [_piece(category, ctx, colors, **limits)], "wall")
 
     return build
 
 
-def _bed_group(ctx: _Context) -> Group:
+def _bed_group(ctx: Context) -> Group:
     rng = ctx.rng
     short = min(ctx.room.width, ctx.room.depth)
     bed = _piece("bed", ctx, (ctx.wood[0], sample_colors("bed", rng)[1]), width=(0.95, 1.95 if short > 3.6 else 1.5))
     w, d, _ = bed.size
     pieces = [bed]
-    stand_variant, stand_size = _sized("nightstand", ctx)
+    stand_variant, stand_size = sized("nightstand", ctx)
     sides = [-1, 1] if rng.random() < 0.65 else [int(rng.choice([-1, 1]))]
     for sx in sides:
         gap = float(rng.uniform(0.03, 0.08))
@@ -117,7 +114,7 @@ def _bed_group(ctx: _Context) -> Group:
     return Group("bed", pieces, "wall")
 
 
-def _seating_group(ctx: _Context) -> Group:
+def _seating_group(ctx: Context) -> Group:
     """A couch facing a coffee table, maybe an end table beside it and armchairs at the table."""
     rng = ctx.rng
     couch = _piece("couch", ctx)
@@ -135,7 +132,7 @@ def _seating_group(ctx: _Context) -> Group:
         pieces.append(end)
     chairs = int(rng.choice([0, 1, 2], p=[0.45, 0.4, 0.15]))
     if chairs:
-        variant, size = _sized("armchair", ctx)
+        variant, size = sized("armchair", ctx)
         colors = sample_colors("armchair", rng)
         free_sides = [s for s in (-1, 1) if not any(p.category == "end table" and np.sign(p.x) == s for p in pieces)]
         sides = free_sides[:chairs] if chairs < 2 else [-1, 1]
@@ -149,11 +146,11 @@ def _seating_group(ctx: _Context) -> Group:
     return Group("seating", pieces, mode)
 
 
-def _small_couch_group(ctx: _Context) -> Group:
+def _small_couch_group(ctx: Context) -> Group:
     return Group("small couch", [_piece("couch", ctx, width=(1.4, 1.7))], "wall")
 
 
-def _rug(ctx: _Context, centre: tuple[float, float], size: tuple[float, float]) -> Piece:
+def _rug(ctx: Context, centre: tuple[float, float], size: tuple[float, float]) -> Piece:
     w = float(np.clip(size[0], *FURNITURE["rug"].width))
     d = float(np.clip(size[1], *FURNITURE["rug"].depth))
     rug = Piece("rug", (w, d, FURNITURE["rug"].height[0]), sample_colors("rug", ctx.rng))
@@ -161,16 +158,16 @@ def _rug(ctx: _Context, centre: tuple[float, float], size: tuple[float, float]) 
     return rug
 
 
-def _tv_group(ctx: _Context) -> Group:
+def _tv_group(ctx: Context) -> Group:
     stand = _piece("tv stand", ctx)
     tv = _piece("tv", ctx, width=(0.9, min(1.45, stand.size[0] - 0.1)))
     tv.z = stand.size[2]
     tv.y = stand.size[1] / 2 - tv.size[1] / 2 - 0.03
     seating = ctx.group_walls.get("seating")
-    return Group("tv", [stand, tv], "wall", (_OPPOSITE[seating],) if seating else ())
+    return Group("tv", [stand, tv], "wall", (OPPOSITE[seating],) if seating else ())
 
 
-def _reading_corner(ctx: _Context) -> Group:
+def _reading_corner(ctx: Context) -> Group:
     chair = _piece("armchair", ctx)
     pieces = [chair]
     if ctx.rng.random() < 0.7:
@@ -183,7 +180,7 @@ def _reading_corner(ctx: _Context) -> Group:
     return Group("reading corner", pieces, "corner" if ctx.rng.random() < 0.6 else "wall")
 
 
-def _desk_group(ctx: _Context) -> Group:
+def _desk_group(ctx: Context) -> Group:
     desk = _piece("desk", ctx, ctx.wood if ctx.rng.random() < 0.5 else None)
     chair_kind = "office chair" if ctx.rng.random() < 0.7 else "dining chair"
     chair = _piece(chair_kind, ctx)
@@ -192,7 +189,7 @@ def _desk_group(ctx: _Context) -> Group:
     return Group("desk", [desk, chair], "wall")
 
 
-def _table_group(ctx: _Context, kitchen: bool) -> Group:
+def _table_group(ctx: Context, kitchen: bool) -> Group:
     """A table with chairs around it (and sometimes a bench on one side)."""
     rng = ctx.rng
     short = min(ctx.room.width, ctx.room.depth)
@@ -200,7 +197,7 @@ def _table_group(ctx: _Context, kitchen: bool) -> Group:
     table = _piece("table", ctx, ctx.wood, width=width, depth=(0.75, 0.9 if kitchen else 1.0))
     tw, td, _ = table.size
     against_wall = kitchen and rng.random() < 0.4
-    variant, chair_size = _sized("dining chair", ctx)
+    variant, chair_size = sized("dining chair", ctx)
     chair_colors = (ctx.wood[0], sample_colors("dining chair", rng)[1])
     cw, cd, _ = chair_size
     pieces = [table]
@@ -239,7 +236,7 @@ def _chair_positions(table_width: float, chair_width: float) -> list[float]:
     return [0.0] if n == 1 else [float(x) for x in np.linspace(-span / 2, span / 2, n)]
 
 
-def _counters_group(ctx: _Context) -> Group:
+def _counters_group(ctx: Context) -> Group:
     """Kitchen counters along one wall or two (an L in a corner), a fridge, wall cabinets."""
     rng = ctx.rng
     short = min(ctx.room.width, ctx.room.depth)
@@ -286,7 +283,7 @@ def _counters_group(ctx: _Context) -> Group:
     return Group("counters", pieces, "corner" if corner else "wall")
 
 
-def _vanity_group(ctx: _Context) -> Group:
+def _vanity_group(ctx: Context) -> Group:
     """A vanity (a kitchen counter with a basin) under a mirror, the toilet beside it."""
     vanity = _piece("kitchen counter", ctx, variant=3)
     w, d, h = vanity.size
@@ -299,12 +296,12 @@ def _vanity_group(ctx: _Context) -> Group:
     return Group("vanity", [vanity, mirror, toilet], "wall")
 
 
-def _bathtub_group(ctx: _Context) -> Group:
+def _bathtub_group(ctx: Context) -> Group:
     short = min(ctx.room.width, ctx.room.depth)
     return Group("bathtub", [_piece("bathtub", ctx, width=(1.5, max(1.5, short - 0.05)))], "corner")
 
 
-GroupBuilder = Callable[[_Context], Group]
+GroupBuilder = Callable[[Context], Group]
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""Procedural homes: several rooms of spfactory.sim.layout's room types in one scene.
+"""Procedural homes: several rooms of spfactory.sim.rooms.types' room types in one scene.
 
 A home is a rectangle of rooms in one of two plans, with inner walls WALL_THICKNESS thick:
 - slicing: the rectangle is cut recursively, each cut across the longer side of its part, at the
@@ -11,7 +11,7 @@ wide); the doorways form a spanning tree grown from the living room, through the
 there is one, in which a bathroom is entered from one room only, sometimes plus one doorway
 that closes a loop. The front
 door (a closed leaf, like a single room's doors) is in an outer wall of the living room, sometimes
-a back door in the kitchen's. Each room is furnished by its type's program (layout.furnish_room)
+a back door in the kitchen's. Each room is furnished by its type's program (furnish.furnish_room)
 with every doorway's zone kept free on both sides; windows go in outer walls only. A plan whose
 programs do not fit, or whose free floor is not one region, is drawn again.
 

@@ -1,4 +1,4 @@
-"""Lighting of procedural rooms: ambient, a tinted sun through the windows, ceiling lamps."""
+"""Lighting of procedural rooms: ambient light, directional lights from above, ceiling lamps."""
 
 from __future__ import annotations
 
@@ -6,15 +6,12 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from spfactory.sim.rooms.floor import PLACEMENT_TRIES, _gap
+from spfactory.sim.rooms.floor import PLACEMENT_TRIES, box_gap
 from spfactory.sim.scene import Color, Light, Lighting, Room
 
 LAMP_WALL_DISTANCE = 0.9
 LAMP_DROP = 0.65  # ceiling lamps hang this far below the ceiling (closer, they glare on it)
 
-
-# ---------------------------------------------------------------------------------------------
-# Lighting.
 
 _TINTS = {"warm": (1.0, 0.9, 0.76), "neutral": (1.0, 0.98, 0.95), "cool": (0.86, 0.93, 1.0)}
 
@@ -61,7 +58,7 @@ def _ceiling_lamps(
                 f[long_axis] = rng.uniform(0.2, 0.4) if i == 0 else rng.uniform(0.6, 0.8)
             x = float(np.clip(room.x0 + f[0] * room.width, room.x0 + margin[0], room.x1 - margin[0]))
             y = float(np.clip(room.y0 + f[1] * room.depth, room.y0 + margin[1], room.y1 - margin[1]))
-            if all(_gap(np.array([x, y, x, y]), box) > 0.5 for box in tall):
+            if all(box_gap(np.array([x, y, x, y]), box) > 0.5 for box in tall):
                 break
         position = (x, y, room.wall_height - LAMP_DROP)
         lights.append(Light("point", position, tinted(float(rng.uniform(0.5, 0.8) / np.sqrt(lamps)))))

@@ -13,13 +13,13 @@ from spfactory.sim.meshes.objects import build_object
 from spfactory.sim.rooms.floor import (
     PLACEMENT_TRIES,
     ROBOT_BAND,
-    _as_bounds,
-    _footprint,
-    _gap,
-    _rects_overlap,
-    _yawed_bounds,
+    as_bounds,
+    box_gap,
     floor_regions,
+    footprint_box,
     free_floor,
+    rects_overlap,
+    yawed_bounds,
 )
 from spfactory.sim.rooms.furnish import RoomLayout
 from spfactory.sim.rooms.types import RoomType, belongs
@@ -42,10 +42,6 @@ SURFACE_MARGIN = 0.01  # objects stay this far inside their surface's edges
 HEADROOM = 0.02  # objects under a board stay this far below it
 MAX_PLACEMENT_HEIGHT = 1.8  # no objects or clutter on surfaces higher than this (pantry tops)
 MAX_TRASH_CANS = 1
-
-
-# ---------------------------------------------------------------------------------------------
-# Objects and clutter on surfaces.
 
 
 @dataclass(frozen=True)
@@ -75,7 +71,7 @@ def _spot(
     for _ in range(PLACEMENT_TRIES // 3):
         slot = slots[rng.choice(len(slots), p=areas / areas.sum())]
         yaw = float(slot.receptacle_yaw + rng.uniform(-yaw_jitter, yaw_jitter))
-        rel = _yawed_bounds(local, yaw)
+        rel = yawed_bounds(local, yaw)
         r = slot.rect
         lo = np.array([r.x0, r.y0]) + SURFACE_MARGIN - rel[0, :2]
         hi = np.array([r.x1, r.y1]) - SURFACE_MARGIN - rel[1, :2]
@@ -84,16 +80,16 @@ def _spot(
         xy = rng.uniform(lo, hi)
         world = rel + np.array([xy[0], xy[1], r.z])
         taken = occupied.get((slot.receptacle_id, slot.surface_index), [])
-        if all(_gap(_footprint(world), box) >= gap for box in taken):
+        if all(box_gap(footprint_box(world), box) >= gap for box in taken):
             return slot, yaw, xy, world
     return None
 
 
 def _occupy(occupied: dict, slot: _Slot, world: np.ndarray) -> None:
-    occupied.setdefault((slot.receptacle_id, slot.surface_index), []).append(_footprint(world))
+    occupied.setdefault((slot.receptacle_id, slot.surface_index), []).append(footprint_box(world))
 
 
-def _place_room_objects(
+def place_room_objects(
     layout: RoomLayout,
     receptacles: list[ReceptacleSpec],
     categories: Sequence[str],
@@ -128,7 +124,7 @@ def _place_room_objects(
             if spot is not None:
                 yaw, xy, world = spot
                 pose = pose_matrix((float(xy[0]), float(xy[1]), 0.0), yaw)
-                placed.append(ObjectSpec(oid, name, FLOOR_ID, 0, shape, size, pose, _as_bounds(world), mass))
+                placed.append(ObjectSpec(oid, name, FLOOR_ID, 0, shape, size, pose, as_bounds(world), mass))
             continue
         slots = _slots(VALID_RECEPTACLES[name], receptacles, float(local[1, 2]))
         found = _spot(slots, local, occupied, OBJECT_GAP, rng, 20.0) if slots else None
@@ -137,9 +133,7 @@ def _place_room_objects(
             _occupy(occupied, slot, world)
             pose = pose_matrix((float(xy[0]), float(xy[1]), slot.rect.z), yaw)
             placed.append(
-                ObjectSpec(
-                    oid, name, slot.receptacle_id, slot.surface_index, shape, size, pose, _as_bounds(world), mass
-                )
+                ObjectSpec(oid, name, slot.receptacle_id, slot.surface_index, shape, size, pose, as_bounds(world), mass)
             )
 
 
@@ -150,24 +144,24 @@ def _floor_spot(
     the free floor in one piece."""
     room = layout.room
     furniture = [p.footprint for p in layout.placed if p.bounds[0][2] < ROBOT_BAND[1]]
-    floor_objects = [_footprint(o.bounds) for o in placed if o.receptacle_id == FLOOR_ID]
+    floor_objects = [footprint_box(o.bounds) for o in placed if o.receptacle_id == FLOOR_ID]
     for _ in range(PLACEMENT_TRIES):
         wall = str(rng.choice(list(WALLS)))
         yaw0, along, at_max = WALLS[wall]
         yaw = float(yaw0 + rng.uniform(-5.0, 5.0))
-        rel = _yawed_bounds(local, yaw)
+        rel = yawed_bounds(local, yaw)
         lo, hi = np.array([room.x0, room.y0]), np.array([room.x1, room.y1])
         xy = np.zeros(2)
         xy[along] = rng.uniform(lo[along] + 0.02 - rel[0, along], hi[along] - 0.02 - rel[1, along])
         across, gap = 1 - along, float(rng.uniform(0.02, 0.06))
         xy[across] = hi[across] - gap - rel[1, across] if at_max else lo[across] + gap - rel[0, across]
         world = rel + np.array([xy[0], xy[1], 0.0])
-        box = _footprint(world)
+        box = footprint_box(world)
         if box[0] < room.x0 or box[1] < room.y0 or box[2] > room.x1 or box[3] > room.y1:
             continue
-        if any(_gap(box, f) < OBJECT_GAP for f in (*furniture, *floor_objects)):
+        if any(box_gap(box, f) < OBJECT_GAP for f in (*furniture, *floor_objects)):
             continue
-        if any(_rects_overlap(Rect(*box, 0.0), d.keep_clear) for d in layout.doors):
+        if any(rects_overlap(Rect(*box, 0.0), d.keep_clear) for d in layout.doors):
             continue
         blockers = [p.footprint for p in layout.placed if p.blocks] + floor_objects + [box]
         if floor_regions(free_floor(room, blockers)) == 1:
@@ -186,11 +180,11 @@ def _clutter_body(kind: str, name: str, rng: np.random.Generator, slots: list[_S
     slot, yaw, xy, world = found
     _occupy(occupied, slot, world)
     return Body(
-        name, LABEL_CLUTTER, shape, pose_matrix((float(xy[0]), float(xy[1]), slot.rect.z), yaw), _as_bounds(world)
+        name, LABEL_CLUTTER, shape, pose_matrix((float(xy[0]), float(xy[1]), slot.rect.z), yaw), as_bounds(world)
     )
 
 
-def _desk_monitors(
+def desk_monitors(
     receptacles: list[ReceptacleSpec], occupied: dict, rt: RoomType, rng: np.random.Generator, start: int
 ) -> list[Body]:
     """A computer monitor at the back of office desks, placed before the objects."""
@@ -206,14 +200,14 @@ def _desk_monitors(
             centre = np.array([(top.x0 + top.x1) / 2, (top.y0 + top.y1) / 2])
             half_depth = abs(back[0]) * (top.x1 - top.x0) / 2 + abs(back[1]) * (top.y1 - top.y0) / 2
             xy = centre + back * (half_depth - size[1] / 2 - 0.04)
-            world = _yawed_bounds(parts_bounds(shape.parts()), r.yaw_deg) + [xy[0], xy[1], top.z]
-            occupied.setdefault((r.id, 0), []).append(_footprint(world))
+            world = yawed_bounds(parts_bounds(shape.parts()), r.yaw_deg) + [xy[0], xy[1], top.z]
+            occupied.setdefault((r.id, 0), []).append(footprint_box(world))
             pose = pose_matrix((float(xy[0]), float(xy[1]), top.z), r.yaw_deg)
-            bodies.append(Body(f"monitor-{start + len(bodies)}", LABEL_CLUTTER, shape, pose, _as_bounds(world)))
+            bodies.append(Body(f"monitor-{start + len(bodies)}", LABEL_CLUTTER, shape, pose, as_bounds(world)))
     return bodies
 
 
-def _place_clutter(
+def place_clutter(
     receptacles: list[ReceptacleSpec], occupied: dict, rt: RoomType, amount: float, rng: np.random.Generator, start: int
 ) -> list[Body]:
     """Distractors on free spots of every receptacle: `amount` per receptacle on average."""

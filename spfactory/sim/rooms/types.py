@@ -7,9 +7,6 @@ from dataclasses import dataclass
 from spfactory.sim.catalog import OBJECT_CATEGORIES, TRASH_CAN_ROOMS, Range
 from spfactory.sim.scene import Color
 
-# ---------------------------------------------------------------------------------------------
-# Room types and their furniture programs.
-
 
 @dataclass(frozen=True)
 class ProgramEntry:

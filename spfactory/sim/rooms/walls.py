@@ -10,7 +10,7 @@ import numpy as np
 import trimesh
 
 from spfactory.sim.meshes.models import jitter_color
-from spfactory.sim.rooms.floor import PLACEMENT_TRIES, _as_bounds, _rects_overlap
+from spfactory.sim.rooms.floor import PLACEMENT_TRIES, as_bounds, rects_overlap
 from spfactory.sim.rooms.types import RoomType
 from spfactory.sim.scene import (
     LABEL_CEILING,
@@ -31,9 +31,6 @@ DOOR_SWING = 0.9  # depth of the zone kept free in front of a door
 DOOR_MARGIN = 0.1  # the zone is this much wider than the door on each side
 
 
-# ---------------------------------------------------------------------------------------------
-# Walls, doors and windows.
-
 # wall -> (yaw that turns a piece's back (+y) to it, axis it runs along, whether it is at the
 # far end of the other axis)
 WALLS: dict[str, tuple[int, int, bool]] = {
@@ -42,7 +39,7 @@ WALLS: dict[str, tuple[int, int, bool]] = {
     "east": (270, 1, True),
     "west": (90, 1, False),
 }
-_OPPOSITE = {"north": "south", "south": "north", "east": "west", "west": "east"}
+OPPOSITE = {"north": "south", "south": "north", "east": "west", "west": "east"}
 
 
 def wall_length(room: Room, wall: str) -> float:
@@ -103,7 +100,7 @@ def place_doors(
             a0 = room.x0 if WALLS[wall][1] == 0 else room.y0
             door = Opening("door", wall, a0 + start, a0 + start + width, 0.0, float(rng.uniform(2.0, 2.1)))
             door = dataclasses.replace(door, keep_clear=keep_clear_zone(room, wall, door.start, door.end))
-            if not any(_rects_overlap(door.keep_clear, d.keep_clear, 0.3) for d in (*existing, *doors)):
+            if not any(rects_overlap(door.keep_clear, d.keep_clear, 0.3) for d in (*existing, *doors)):
                 doors.append(door)
                 break
     return doors
@@ -163,7 +160,7 @@ def _slab(lo: tuple[float, float, float], hi: tuple[float, float, float], color:
 
 def _bounded(name: str, parts: Sequence[Part]) -> Body:
     """A wall-labelled static body that knows its world box (its parts are in world coordinates)."""
-    return Body(name, LABEL_WALL, ReadyParts(tuple(parts)), bounds=_as_bounds(parts_bounds(parts)))
+    return Body(name, LABEL_WALL, ReadyParts(tuple(parts)), bounds=as_bounds(parts_bounds(parts)))
 
 
 def _room_walls(

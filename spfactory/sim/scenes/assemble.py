@@ -14,7 +14,7 @@ Shared rules
   each). The room extent is the floor faces' xy bounds, the wall height the ceiling's (else the
   shell's top). Less than 0.5 m2 of floor: SceneLoadError("no navigable floor ...").
 - Categories are lower-cased, `_`/`-` read as spaces; receptacles go through catalog
-  RECEPTACLE_ALIASES, objects through OBJECT_ALIASES below.
+  RECEPTACLE_ALIASES, objects through OBJECT_ALIASES (spfactory.sim.scenes.categories).
 - Receptacle surfaces: upward faces grouped by height (2 cm) and by connectivity, each piece's
   axis-aligned world rectangle (at least 0.01 m2 of faces, 8 cm a side); a piece covered by a
   downward face of the same receptacle above it (half its rectangle or more) gets that
@@ -61,7 +61,7 @@ from spfactory.sim.scene import (
     pose_matrix,
 )
 from spfactory.sim.scenes.categories import classify
-from spfactory.sim.scenes.meshfiles import MeshShape, _joined, load_mesh_parts
+from spfactory.sim.scenes.meshfiles import MeshShape, joined_mesh, load_mesh_parts
 from spfactory.sim.scenes.sources import SceneLoadError
 from spfactory.sim.scenes.surfaces import StructureLabel, receptacle_surfaces, split_structure
 
@@ -107,7 +107,7 @@ def _yaw_deg(linear: np.ndarray) -> float:
 
 def place(path: Path, world_from_file: np.ndarray) -> _Placed:
     """A mesh file at a (possibly scaled) world transform, as a rigid pose and a shape."""
-    mesh = _joined(load_mesh_parts(path), world_from_file)
+    mesh = joined_mesh(load_mesh_parts(path), world_from_file)
     yaw = _yaw_deg(world_from_file[:3, :3])
     rotation = pose_matrix((0.0, 0.0, 0.0), yaw)
     local = mesh.vertices @ rotation[:3, :3]  # world points in the yawed frame
@@ -220,7 +220,7 @@ def _shifted(lighting: Lighting, floor_z: float) -> Lighting:
 # Transforms.
 
 
-def _quaternion_matrix(wxyz: Sequence[float]) -> np.ndarray:
+def quaternion_transform(wxyz: Sequence[float]) -> np.ndarray:
     q = np.asarray(wxyz, dtype=np.float64)
     norm = np.linalg.norm(q)
     if len(q) != 4 or norm < 1e-9:
@@ -228,14 +228,14 @@ def _quaternion_matrix(wxyz: Sequence[float]) -> np.ndarray:
     return trimesh.transformations.quaternion_matrix(q / norm)  # trimesh's order is [w, x, y, z] too
 
 
-def _scale_matrix(scale: float | Sequence[float]) -> np.ndarray:
+def scale_transform(scale: float | Sequence[float]) -> np.ndarray:
     s = np.broadcast_to(np.asarray(scale, dtype=np.float64), (3,))
     if np.any(s <= 0):
         raise SceneLoadError(f"scale {list(s)} must be positive")
     return np.diag([*s, 1.0])
 
 
-def _orientation(up: Sequence[float], front: Sequence[float]) -> np.ndarray:
+def orientation_transform(up: Sequence[float], front: Sequence[float]) -> np.ndarray:
     """4x4 turning an asset whose `up` and `front` are given to Habitat's up (+y) and front (-z)."""
     u, f = np.asarray(up, dtype=np.float64), np.asarray(front, dtype=np.float64)
     u, f = u / np.linalg.norm(u), f / np.linalg.norm(f)
@@ -247,7 +247,7 @@ def _orientation(up: Sequence[float], front: Sequence[float]) -> np.ndarray:
     return turn
 
 
-def _translation(t: Sequence[float]) -> np.ndarray:
+def translation_transform(t: Sequence[float]) -> np.ndarray:
     return trimesh.transformations.translation_matrix(np.asarray(t, dtype=np.float64))
 
 
@@ -255,7 +255,7 @@ def _translation(t: Sequence[float]) -> np.ndarray:
 # HSSD / Habitat.
 
 
-def _read_json(path: Path, what: str) -> dict:
+def read_json(path: Path, what: str) -> dict:
     try:
         return json.loads(path.read_text())
     except FileNotFoundError:
@@ -264,5 +264,5 @@ def _read_json(path: Path, what: str) -> dict:
         raise SceneLoadError(f"{what} {path} is not valid JSON: {err}") from None
 
 
-def _placed_part(part: Part, transform: np.ndarray) -> Part:
+def placed_part(part: Part, transform: np.ndarray) -> Part:
     return Part(part.mesh.copy().apply_transform(transform), part.color, part.collide, part.roughness, part.metallic)

@@ -49,16 +49,16 @@ from spfactory.sim.scenes.assemble import (
     Z_UP_FROM_Y_UP,
     Instance,
     LoadedScene,
-    _orientation,
-    _placed_part,
-    _quaternion_matrix,
-    _read_json,
-    _scale_matrix,
-    _translation,
     assemble_scene,
+    orientation_transform,
+    placed_part,
+    quaternion_transform,
+    read_json,
+    scale_transform,
+    translation_transform,
 )
 from spfactory.sim.scenes.categories import normalise_category
-from spfactory.sim.scenes.meshfiles import MESH_SUFFIXES, _joined, load_mesh_parts
+from spfactory.sim.scenes.meshfiles import MESH_SUFFIXES, joined_mesh, load_mesh_parts
 from spfactory.sim.scenes.sources import SceneLoadError
 
 log = logging.getLogger(__name__)
@@ -90,7 +90,7 @@ def _lexicon(root: str) -> dict[int, str]:
     names = {}
     for path in sorted((Path(root) / "semantics").glob("*semantic_lexicon.json")):
         try:
-            names.update({int(c["id"]): c["name"] for c in _read_json(path, "semantic lexicon").get("classes", [])})
+            names.update({int(c["id"]): c["name"] for c in read_json(path, "semantic lexicon").get("classes", [])})
         except (KeyError, TypeError, ValueError):
             raise SceneLoadError(f'semantic lexicon {path}: expected {{"classes": [{{"name", "id"}}, ...]}}') from None
     return names
@@ -138,7 +138,7 @@ class HabitatDataset:
         return overrides.get(normalise_category(raw), raw)
 
     def _asset(self, config_path: Path, what: str) -> tuple[Path, dict]:
-        config = _read_json(config_path, f"{what} config")
+        config = read_json(config_path, f"{what} config")
         if "render_asset" not in config:
             raise SceneLoadError(f"{what} config {config_path} has no render_asset")
         return config_path.parent / config["render_asset"], config
@@ -174,13 +174,13 @@ class HabitatDataset:
     def load(self, name: str, *, seed: int = 0, categories: Iterable[str] | None = None) -> LoadedScene:
         """The scene `<root>/<scene_dir>/<name>.scene_instance.json`."""
         path = self.scene_path(name)
-        doc = _read_json(path, "scene instance")
+        doc = read_json(path, "scene instance")
         stage = doc.get("stage_instance")
         if not stage or not stage.get("template_name"):
             raise SceneLoadError(f"no navigable floor: {path} has no stage_instance (the building shell)")
         stage_path, stage_config = self.stage_asset(stage["template_name"])
         world_from_stage = Z_UP_FROM_Y_UP @ self._instance_transform(stage, stage_config, stage_path, "asset_local")
-        structure = [(_placed_part(p, world_from_stage), "auto") for p in load_mesh_parts(stage_path)]
+        structure = [(placed_part(p, world_from_stage), "auto") for p in load_mesh_parts(stage_path)]
         origin = doc.get("translation_origin", "asset_local")
         instances = []
         for index, entry in enumerate(doc.get("object_instances", [])):
@@ -205,9 +205,9 @@ class HabitatDataset:
         """Habitat-frame T R S O (and the COM offset) of a scene instance."""
         scale = np.asarray(entry.get("non_uniform_scale", (1.0, 1.0, 1.0)), dtype=np.float64)
         scale = scale * float(entry.get("uniform_scale", 1.0))
-        orient = _orientation(config.get("up", (0.0, 1.0, 0.0)), config.get("front", (0.0, 0.0, -1.0)))
+        orient = orientation_transform(config.get("up", (0.0, 1.0, 0.0)), config.get("front", (0.0, 0.0, -1.0)))
         if normalise_category(origin) == "com":  # move the bounding-box centre to the origin
-            orient = _translation(-_joined(load_mesh_parts(asset), orient).bounds.mean(axis=0)) @ orient
-        local = _scale_matrix(scale) @ orient
-        rotation = _quaternion_matrix(entry.get("rotation", (1.0, 0.0, 0.0, 0.0)))
-        return _translation(entry.get("translation", (0.0, 0.0, 0.0))) @ rotation @ local
+            orient = translation_transform(-joined_mesh(load_mesh_parts(asset), orient).bounds.mean(axis=0)) @ orient
+        local = scale_transform(scale) @ orient
+        rotation = quaternion_transform(entry.get("rotation", (1.0, 0.0, 0.0, 0.0)))
+        return translation_transform(entry.get("translation", (0.0, 0.0, 0.0))) @ rotation @ local

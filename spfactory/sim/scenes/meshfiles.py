@@ -19,9 +19,6 @@ from spfactory.sim.scenes.sources import SceneLoadError
 MESH_SUFFIXES = (".glb", ".gltf", ".obj")
 
 
-# ---------------------------------------------------------------------------------------------
-# Mesh files.
-
 _DEFAULT_COLOR = (0.6, 0.6, 0.6)
 
 
@@ -161,7 +158,7 @@ class MeshShape:
         ]
 
 
-def _joined(parts: Sequence[Part], transform: np.ndarray) -> trimesh.Trimesh:
+def joined_mesh(parts: Sequence[Part], transform: np.ndarray) -> trimesh.Trimesh:
     mesh = trimesh.util.concatenate([p.mesh for p in parts]).apply_transform(transform)
     mesh.merge_vertices()
     return mesh

@@ -37,19 +37,16 @@ from spfactory.sim.scenes.assemble import (
     Z_UP_FROM_Y_UP,
     Instance,
     LoadedScene,
-    _placed_part,
-    _quaternion_matrix,
-    _read_json,
-    _scale_matrix,
-    _translation,
     assemble_scene,
+    placed_part,
+    quaternion_transform,
+    read_json,
+    scale_transform,
+    translation_transform,
 )
 from spfactory.sim.scenes.meshfiles import load_mesh_parts
 from spfactory.sim.scenes.sources import SceneLoadError
 from spfactory.sim.scenes.surfaces import StructureLabel
-
-# ---------------------------------------------------------------------------------------------
-# The plain format.
 
 
 class _Placement(BaseModel):
@@ -105,17 +102,17 @@ class PlainScene(BaseModel):
 
 def _plain_transform(entry: _Placement, frame: np.ndarray, up_axis: np.ndarray) -> np.ndarray:
     if entry.rotation is not None:
-        rotation = _quaternion_matrix(entry.rotation)
+        rotation = quaternion_transform(entry.rotation)
     else:
         rotation = trimesh.transformations.rotation_matrix(np.deg2rad(entry.yaw_deg or 0.0), up_axis)
-    return frame @ _translation(entry.translation) @ rotation @ _scale_matrix(entry.scale)
+    return frame @ translation_transform(entry.translation) @ rotation @ scale_transform(entry.scale)
 
 
 def load_plain_scene(path: str | Path, *, seed: int = 0, categories: Iterable[str] | None = None) -> LoadedScene:
     """A scene from a plain-format JSON file (see the module docstring)."""
     path = Path(path)
     try:
-        scene = PlainScene.model_validate(_read_json(path, "scene file"))
+        scene = PlainScene.model_validate(read_json(path, "scene file"))
     except ValidationError as err:
         raise SceneLoadError(f"scene file {path} does not follow the plain format: {err}") from None
     frame, up_axis = (
@@ -124,7 +121,7 @@ def load_plain_scene(path: str | Path, *, seed: int = 0, categories: Iterable[st
     structure = []
     for entry in scene.structure:
         transform = _plain_transform(entry, frame, up_axis)
-        structure += [(_placed_part(p, transform), entry.label) for p in load_mesh_parts(path.parent / entry.mesh)]
+        structure += [(placed_part(p, transform), entry.label) for p in load_mesh_parts(path.parent / entry.mesh)]
     instances = [
         Instance(e.mesh, path.parent / e.mesh, _plain_transform(e, frame, up_axis), e.category) for e in scene.instances
     ]

@@ -7,7 +7,7 @@ For a category and a view:
   whole footprint is the same flat level, and nothing (a shelf board above, a wall, clutter,
   another object) is in the way up to the object's height, for some yaw of the object;
 - reachable: the placement pixels a Stretch robot standing on navigable floor can reach with
-  its arm (`spfactory.sim.navigation.reachable`).
+  its arm (`spfactory.sim.geometry.navigation.reachable`).
 """
 
 from __future__ import annotations
