@@ -283,7 +283,10 @@ def report_metrics() -> list[type[Metric]]:
 
 @registry.register("metric")
 class TargetPrecision(Metric):
-    name, header, column, by_group = "trp", "TrP", 0, True
+    name = "trp"
+    header = "TrP"
+    column = 0
+    by_group = True
 
     @staticmethod
     def score(scoring: Scoring) -> float | None:
@@ -292,7 +295,10 @@ class TargetPrecision(Metric):
 
 @registry.register("metric")
 class ReceptacleSurfacePrecision(Metric):
-    name, header, column, by_group = "rsp", "RSP", 1, True
+    name = "rsp"
+    header = "RSP"
+    column = 1
+    by_group = True
     defined_for = "categories with valid receptacles"
 
     @staticmethod
@@ -302,7 +308,10 @@ class ReceptacleSurfacePrecision(Metric):
 
 @registry.register("metric")
 class ReceptacleSurfaceRecall(Metric):
-    name, header, column, by_group = "rsr", "RSR", 2, True
+    name = "rsr"
+    header = "RSR"
+    column = 2
+    by_group = True
     defined_for = "a valid receptacle surface in view"
 
     @staticmethod
@@ -312,7 +321,9 @@ class ReceptacleSurfaceRecall(Metric):
 
 @registry.register("metric")
 class IoU(Metric):
-    name, header, column = "iou", "IoU", 3
+    name = "iou"
+    header = "IoU"
+    column = 3
 
     @staticmethod
     def score(scoring: Scoring) -> float | None:
@@ -321,7 +332,9 @@ class IoU(Metric):
 
 @registry.register("metric")
 class Dice(Metric):
-    name, header, column = "dice", "Dice", 4
+    name = "dice"
+    header = "Dice"
+    column = 4
 
     @staticmethod
     def score(scoring: Scoring) -> float | None:
@@ -330,7 +343,9 @@ class Dice(Metric):
 
 @registry.register("metric")
 class PixelPrecision(Metric):
-    name, header, column = "precision", "Precision", 5
+    name = "precision"
+    header = "Precision"
+    column = 5
 
     @staticmethod
     def score(scoring: Scoring) -> float | None:
@@ -339,7 +354,9 @@ class PixelPrecision(Metric):
 
 @registry.register("metric")
 class PixelRecall(Metric):
-    name, header, column = "recall", "Recall", 6
+    name = "recall"
+    header = "Recall"
+    column = 6
 
     @staticmethod
     def score(scoring: Scoring) -> float | None:

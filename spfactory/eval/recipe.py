@@ -20,7 +20,7 @@ from spfactory.eval.metrics import IOT_THRESHOLD, MIN_COMPONENT_FRACTION
 from spfactory.eval.priors import PriorTable
 
 
-class EvalData(Params):
+class DataConfig(Params):
     path: str = Field(description="a run's output folder (holding manifest.json)")
     split: str | None = Field("val", description="the split to evaluate (null: all)")
     limit: int | None = Field(None, ge=1, description="evaluate at most this many samples (in shard order)")
@@ -68,7 +68,7 @@ class EvalRecipe(Params):
         ge=1,
         description="torch threads on a CPU (null: one per core); 1 is far faster when other work shares the cores",
     )
-    data: EvalData
+    data: DataConfig
     metrics: MetricsConfig = MetricsConfig()
     examples: ExamplesConfig = ExamplesConfig()
     category_swap: CategorySwapConfig = CategorySwapConfig()

@@ -14,7 +14,7 @@ from spfactory.core.recipe import Params, RecipeError, validate_model
 from spfactory.embodied.env import EnvConfig, StretchEnv
 from spfactory.embodied.policy import NAVIGATION, PlacePolicy, PolicyConfig
 from spfactory.embodied.predictors import make_predictor as make_from_params
-from spfactory.embodied.predictors import predictor_union
+from spfactory.embodied.predictors import predictor_names, predictor_union
 from spfactory.embodied.run import EmbodiedRecipe, evaluate_embodied
 from spfactory.sim.rooms.generate import generate_scene
 from spfactory.sim.views.labels import upward
@@ -60,7 +60,7 @@ def test_a_clip_unet_checkpoint_drives_an_episode(env, tmp_path):
 
 def check(predictor: dict) -> EmbodiedRecipe:
     raw = {"name": "p", "output": "o", "categories": ["vase"], "predictor": predictor}
-    return validate_model(EmbodiedRecipe, raw, "r.yaml")
+    return validate_model(EmbodiedRecipe, raw, "r.yaml", tags=predictor_names())
 
 
 def test_bad_predictors_are_recipe_errors_naming_the_valid_ones():
