@@ -11,7 +11,8 @@ import numpy as np
 import sapien
 
 from spfactory.embodied.env import StretchKinematics, base_matrix, draw_stretch
-from spfactory.embodied.run import EmbodiedRecipe, run_episode, scene_spec
+from spfactory.embodied.recipe import EmbodiedRecipe
+from spfactory.embodied.run import run_episode, scene_spec
 from spfactory.sim.render.world import SimWorld
 
 CATEGORIES = ["cushion", "potted plant", "book", "vase", "alarm clock", "laptop", "toaster", "trash can"]

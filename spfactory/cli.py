@@ -167,7 +167,7 @@ def _load_any_recipe(path: Path, overrides: list[str]):
 
         return load_eval_recipe(path, overrides)
     if isinstance(keys, dict) and "episodes" in keys:
-        from spfactory.embodied.run import load_embodied_recipe
+        from spfactory.embodied.recipe import load_embodied_recipe
 
         return load_embodied_recipe(path, overrides)
     from spfactory.core.recipe import load_recipe
@@ -290,7 +290,8 @@ def eval_embodied_command(recipe: RecipeArg, set_: SetOption = None) -> None:
     """Run a Stretch robot in SAPIEN through place episodes (explore, navigate to the SP map's largest
     region, place): success rate, failure breakdown and videos (MP4, GIF) in the recipe's output
     (e.g. recipes/embodied-demo.yaml)."""
-    from spfactory.embodied.run import evaluate_embodied, load_embodied_recipe
+    from spfactory.embodied.recipe import load_embodied_recipe
+    from spfactory.embodied.run import evaluate_embodied
 
     resolved = load_embodied_recipe(recipe, set_ or [])
     evaluate_embodied(resolved)

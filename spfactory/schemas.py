@@ -16,7 +16,7 @@ def sample_schema() -> dict:
 
 
 def schema_texts() -> dict[str, str]:
-    from spfactory.embodied.run import EmbodiedRecipe
+    from spfactory.embodied.recipe import EmbodiedRecipe
     from spfactory.eval.recipe import EvalRecipe
     from spfactory.train.recipe import TrainRecipe
 

@@ -27,10 +27,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import sapien
-from pydantic import Field
 from scipy.spatial import ConvexHull
 
-from spfactory.core.recipe import Params
+from spfactory.embodied.recipe import EnvConfig
 from spfactory.sim.geometry import navigation, raster
 from spfactory.sim.render.world import SimWorld
 from spfactory.sim.scene import (
@@ -70,17 +69,6 @@ class Action(enum.Enum):
     TURN_RIGHT = "turn_right"
     LOOK_UP = "look_up"
     LOOK_DOWN = "look_down"
-
-
-class EnvConfig(Params):
-    """The robot's head camera and continuous steps (an embodied recipe's `env:`)."""
-
-    width: int = Field(640, ge=32, le=2048, description="head camera width, pixels")
-    height: int = Field(480, ge=32, le=2048, description="head camera height, pixels")
-    # vertical; the D435i colour camera's short side
-    fov_deg: float = Field(42.0, gt=5, lt=170, description="head camera vertical field of view, degrees")
-    arm_step: float = Field(0.1, ge=0.02, le=0.1, description="lift / extension per continuous step, m")
-    joint_step: float = Field(0.1, ge=0.02, le=0.1, description="wrist / head joint per continuous step, rad")
 
 
 @dataclass(eq=False)

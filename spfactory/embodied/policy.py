@@ -27,11 +27,9 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
-from pydantic import Field
 from scipy import ndimage
 from skimage.graph import MCP_Geometric
 
-from spfactory.core.recipe import Params
 from spfactory.embodied.env import (
     MOVE_STEP,
     TURN_STEP_DEG,
@@ -43,6 +41,7 @@ from spfactory.embodied.env import (
     label_name,
     surface_below,
 )
+from spfactory.embodied.recipe import PolicyConfig
 from spfactory.sim.geometry import exploration
 from spfactory.sim.scene import LABEL_FLOOR
 from spfactory.sim.views.labels import back_project, valid_labels
@@ -61,14 +60,6 @@ SLAB_RESOLUTION = 0.03
 MIN_SLAB_POINTS = 20
 MAX_SURFACE_HEIGHT = 0.95
 SLAB_RANGE = 1.2  # m from the base: farther SP points are not place candidates
-
-
-class PolicyConfig(Params):
-    """The episode's limits (an embodied recipe's `policy:`)."""
-
-    explore_steps: int = Field(250, ge=0, description="frontier-exploration steps before navigating")
-    max_steps: int = Field(600, ge=1, description="step limit per episode (all phases)")
-    max_seconds: float = Field(300.0, gt=0, description="wall-clock limit per episode, s")
 
 
 @dataclass

@@ -11,13 +11,13 @@ from scipy import ndimage
 
 from spfactory.embodied.env import (
     Action,
-    EnvConfig,
     IKError,
     StretchEnv,
     StretchKinematics,
     base_matrix,
     check_placement,
 )
+from spfactory.embodied.recipe import EnvConfig
 from spfactory.sim.catalog import VALID_RECEPTACLES
 from spfactory.sim.rooms.generate import generate_scene
 from spfactory.sim.scene import LABEL_CLUTTER, LABEL_ROBOT, Body, Part, ReadyParts, object_label, pose_matrix

@@ -8,8 +8,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from spfactory.embodied.env import EnvConfig, StretchEnv, StretchKinematics
-from spfactory.embodied.policy import NAVIGATION, PlacePolicy, PolicyConfig
+from spfactory.embodied.env import StretchEnv, StretchKinematics
+from spfactory.embodied.policy import NAVIGATION, PlacePolicy
+from spfactory.embodied.recipe import EnvConfig, PolicyConfig
 from spfactory.sim.rooms.generate import generate_scene
 from spfactory.sim.scene import LABEL_FLOOR
 from spfactory.sim.views.labels import back_project, valid_labels

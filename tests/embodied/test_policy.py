@@ -11,9 +11,10 @@ import pytest
 from PIL import Image
 
 from spfactory.core.recipe import RecipeError
-from spfactory.embodied.env import EnvConfig, StretchEnv, StretchKinematics
-from spfactory.embodied.policy import NAVIGATION, PlacePolicy, PolicyConfig
-from spfactory.embodied.run import EmbodiedRecipe, evaluate_embodied, load_embodied_recipe
+from spfactory.embodied.env import StretchEnv, StretchKinematics
+from spfactory.embodied.policy import NAVIGATION, PlacePolicy
+from spfactory.embodied.recipe import EmbodiedRecipe, EnvConfig, PolicyConfig, load_embodied_recipe
+from spfactory.embodied.run import evaluate_embodied
 from spfactory.sim.rooms.generate import generate_scene
 
 SMALL = EnvConfig(width=128, height=96)

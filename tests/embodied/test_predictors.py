@@ -11,11 +11,12 @@ from pydantic import TypeAdapter, ValidationError
 
 from spfactory.core import registry
 from spfactory.core.recipe import Params, RecipeError, validate_model
-from spfactory.embodied.env import EnvConfig, StretchEnv
-from spfactory.embodied.policy import NAVIGATION, PlacePolicy, PolicyConfig
+from spfactory.embodied.env import StretchEnv
+from spfactory.embodied.policy import NAVIGATION, PlacePolicy
 from spfactory.embodied.predictors import make_predictor as make_from_params
 from spfactory.embodied.predictors import predictor_names, predictor_union
-from spfactory.embodied.run import EmbodiedRecipe, evaluate_embodied
+from spfactory.embodied.recipe import EmbodiedRecipe, EnvConfig, PolicyConfig
+from spfactory.embodied.run import evaluate_embodied
 from spfactory.sim.rooms.generate import generate_scene
 from spfactory.sim.views.labels import upward
 from tests.eval.test_vlm import Chat, server  # noqa: F401 (the loopback OpenAI-compatible server fixture)

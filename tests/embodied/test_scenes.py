@@ -8,7 +8,8 @@ import pytest
 
 from spfactory.core.recipe import RecipeError
 from spfactory.embodied.policy import NAVIGATION
-from spfactory.embodied.run import EmbodiedRecipe, evaluate_embodied, load_embodied_recipe
+from spfactory.embodied.recipe import EmbodiedRecipe, load_embodied_recipe
+from spfactory.embodied.run import evaluate_embodied
 from tests.sim.scene_files import truncate_file, write_plain_scene
 
 
