@@ -170,4 +170,4 @@ def belongs(category: str, room_type: str) -> bool:
     return room_type in ROOM_TYPES and category in ROOM_TYPES[room_type].objects
 
 
-MAX_ROOMS = 6
+MAX_ROOMS = 6  # the most rooms of a procedural home (rooms.homes); here so recipes validate without the generator
