@@ -36,7 +36,7 @@ if [ ! -x /usr/bin/chromium ]; then
 fi
 
 # exit 3: SAPIEN works but found no render device; anything else is a broken install
-check='from spfactory.sim.device import RenderDeviceError, check_render_device
+check='from spfactory.sim.render.device import RenderDeviceError, check_render_device
 try:
     check_render_device()
 except RenderDeviceError:
