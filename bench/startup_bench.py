@@ -1,6 +1,8 @@
 """How fast the CLI starts: `spfactory --help` and `spfactory validate recipes/sim-demo.yaml` against a bare
 `python -c "import typer, pydantic, yaml, numpy"` (the libraries the CLI cannot start without), each in a
-fresh process. Goal: at most 2x its wall time and 2x its peak memory (RSS)."""
+fresh process. Goal: at most 2x its wall time and 2x its peak memory (RSS). All run with compiled bytecode, as
+installed packages do, in a cache of their own (this machine's PYTHONDONTWRITEBYTECODE would make every run
+compile spfactory again)."""
 
 from __future__ import annotations
 
@@ -21,11 +23,11 @@ COMMANDS = {
 }
 
 
-def measure(argv: list[str]) -> tuple[float, float]:
+def measure(argv: list[str], env: dict[str, str]) -> tuple[float, float]:
     """Wall seconds and peak RSS (MB) of one run of `argv`, in the repository root."""
     with tempfile.TemporaryFile() as errors:
         start = time.perf_counter()
-        process = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=errors)
+        process = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=errors, env=env)
         _, status, usage = os.wait4(process.pid, 0)  # this child's own rusage, not every child's so far
         seconds = time.perf_counter() - start
         process.returncode = os.waitstatus_to_exitcode(status)
@@ -36,12 +38,16 @@ def measure(argv: list[str]) -> tuple[float, float]:
 
 
 def run(repeats: int = 5) -> dict:
-    runs: dict[str, list[tuple[float, float]]] = {"baseline": [], **{name: [] for name in COMMANDS}}
-    measure(BASELINE)  # a first run warms the file cache for all
-    for _ in range(repeats):  # interleaved, so load on the machine hits every command alike
-        runs["baseline"].append(measure(BASELINE))
-        for name, argv in COMMANDS.items():
-            runs[name].append(measure(argv))
+    commands = {"baseline": BASELINE, **COMMANDS}
+    runs: dict[str, list[tuple[float, float]]] = {name: [] for name in commands}
+    with tempfile.TemporaryDirectory() as cache:
+        env = {key: value for key, value in os.environ.items() if key != "PYTHONDONTWRITEBYTECODE"}
+        env["PYTHONPYCACHEPREFIX"] = cache
+        for argv in commands.values():
+            measure(argv, env)  # compiles into the cache and warms the file cache
+        for _ in range(repeats):  # interleaved, so load on the machine hits every command alike
+            for name, argv in commands.items():
+                runs[name].append(measure(argv, env))
     seconds = {name: statistics.median(s for s, _ in values) for name, values in runs.items()}
     megabytes = {name: statistics.median(m for _, m in values) for name, values in runs.items()}
     return {
