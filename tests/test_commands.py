@@ -38,7 +38,16 @@ print(json.dumps({{"code": code, "heavy": sorted({{m.split(".")[0] for m in sys.
 """
 
 
-@pytest.mark.parametrize("args", [["--help"], ["validate", "recipes/sim-demo.yaml"]])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["--help"],
+        *(
+            ["validate", f"recipes/{name}.yaml"]
+            for name in ("sim-demo", "train-sim-demo", "eval-sim-demo", "embodied-demo")
+        ),
+    ],
+)
 def test_help_and_validate_import_no_heavy_module(args):
     done = subprocess.run([sys.executable, "-c", PROBE, *args], cwd=ROOT, capture_output=True, text=True, timeout=120)
     result = json.loads(done.stdout.splitlines()[-1])
