@@ -13,11 +13,14 @@ import base64
 import re
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import requests
 
 from spfactory.core.errors import UserError
+
+if TYPE_CHECKING:
+    import requests
 
 # Appendix C, "LLaVA", verbatim; <object_category> is replaced by the category.
 LLAVA_PROMPT = (
@@ -129,6 +132,8 @@ class ChatClient:
         self.url = base_url.rstrip("/") + "/chat/completions"
         self.model, self.timeout_s, self.retries = model, timeout_s, retries
         self.max_tokens, self.temperature = max_tokens, temperature
+        import requests  # here, not at import: loading the registered methods stays fast
+
         self.session = requests.Session()
         if api_key:
             self.session.headers["Authorization"] = f"Bearer {api_key}"
@@ -136,6 +141,7 @@ class ChatClient:
     def ask(self, prompt: str, image: np.ndarray) -> str:
         """The model's answer to `prompt` about an RGB uint8 image."""
         import cv2
+        from requests import RequestException
 
         ok, jpeg = cv2.imencode(".jpg", np.ascontiguousarray(image[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, 90])
         if not ok:
@@ -158,7 +164,7 @@ class ChatClient:
                 time.sleep(min(8.0, 0.5 * 2**attempt))
             try:
                 response = self.session.post(self.url, json=payload, timeout=self.timeout_s)
-            except requests.RequestException as failure:
+            except RequestException as failure:
                 error = f"{type(failure).__name__}: {failure}"
                 continue
             if response.status_code == 429 or response.status_code >= 500:
