@@ -87,6 +87,8 @@ def test_same_recipe_and_seed_give_identical_shards_any_worker_count(synthetic_r
     recipe = synthetic_recipe(output, executor={"kind": "local", "workers": 2})
     run_recipe(recipe, progress=False)
     assert manifest(output)["shards"] == manifest(synthetic_run)["shards"]  # checksums included
+    # tasks finish in any order, rejects.jsonl follows the plan
+    assert (output / "rejects.jsonl").read_text() == (synthetic_run / "rejects.jsonl").read_text()
 
 
 def test_another_seed_gives_other_samples(synthetic_run, tmp_path):
@@ -242,6 +244,36 @@ def test_a_damaged_marker_or_shard_makes_its_task_run_again(synthetic_run, tmp_p
     stats = run_recipe(recipe, progress=False)
     assert stats["tasks"]["ran"] == 2
     assert manifest(output)["shards"] == first["shards"]
+
+
+def test_each_task_streams_its_rejects_to_a_file_and_rejects_jsonl_joins_them_in_plan_order(synthetic_run, tmp_path):
+    tasks, parts = ("train-000000", "train-000001", "train-000002", "val-000000"), []  # the plan's order
+    for task in tasks:
+        recorded = json.loads(task_marker(synthetic_run, task).read_text())["rejects"]  # no rejects, only their file
+        file = synthetic_run / ".spfactory" / "rejects" / f"{task}.jsonl"
+        lines = [json.loads(line) for line in file.read_text().splitlines()]
+        assert recorded == {
+            "path": f".spfactory/rejects/{task}.jsonl",
+            "count": len(lines),
+            "bytes": file.stat().st_size,
+        }
+        assert [list(line) for line in lines] == [["task", "key", "reason", "detail", "stage"]] * len(lines)
+        assert {line["task"] for line in lines} <= {task}
+        parts.append(file.read_text())
+    expected = "".join(parts)
+    assert expected == (synthetic_run / "rejects.jsonl").read_text()
+
+    # a task whose rejects file is lost or altered is redone, and its file replaced, not added to
+    output = tmp_path / "run"
+    recipe = synthetic_recipe(output)
+    run_recipe(recipe, progress=False)
+    (output / ".spfactory" / "rejects" / "train-000000.jsonl").unlink()
+    with open(output / ".spfactory" / "rejects" / "val-000000.jsonl", "a") as altered:
+        altered.write('{"task": "val-000000", "key": "stray"}\n')
+    stats = run_recipe(recipe, progress=False)
+    assert stats["tasks"]["ran"] == 2 and stats["rejected"] == len(expected.splitlines())
+    assert (output / "rejects.jsonl").read_text() == expected
+    assert sorted(p.name for p in (output / ".spfactory" / "rejects").iterdir()) == [f"{t}.jsonl" for t in tasks]
 
 
 def test_two_runs_on_one_folder_are_refused(tmp_path):

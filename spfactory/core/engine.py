@@ -15,7 +15,7 @@ from typing import Any
 import spfactory
 from spfactory.core import centroids, registry
 from spfactory.core.components import Stage, Task, derive_seed
-from spfactory.core.output import TaskResult, task_marker, write_json_atomic
+from spfactory.core.output import RejectLog, TaskResult, task_marker, write_json_atomic
 from spfactory.core.recipe import recipe_hash, validate_recipe
 from spfactory.core.sample import Reject, Sample
 from spfactory.core.shards import ShardWriter
@@ -102,7 +102,7 @@ def item_key(item: Any) -> str:
     return str(item)
 
 
-def _run_stage(stage: Stage, items: Iterable, task: Task, stats: StageStats, rejects: list) -> Iterator:
+def _run_stage(stage: Stage, items: Iterable, task: Task, stats: StageStats, rejects: RejectLog) -> Iterator:
     """Run a stage over batches, streaming its results (a simulator stage yields thousands of
     samples per scene); a batch that fails becomes rejects, after what it already yielded."""
 
@@ -152,7 +152,7 @@ def run_task(
     for stale in (output / "shards").glob(f"{task.id}-*.tar*"):
         stale.unlink()  # left by an earlier attempt of this task that did not finish
     pipeline.setup()
-    rejects: list[dict] = []
+    rejects = RejectLog(output, task.id)  # streamed to the task's own file as they happen
     stats = {"source": StageStats(items_in=len(task.items))}
 
     def counted_source():
@@ -205,7 +205,7 @@ def run_task(
     for stage, label, start_parts in zip(pipeline.stages, labels, parts_before):
         stats[label].parts = {k: v - start_parts.get(k, 0.0) for k, v in stage.timings.items()}
     result = TaskResult(
-        task.id, pipeline.hash, shards, rejects, {k: asdict(v) for k, v in stats.items()}, targets=targets
+        task.id, pipeline.hash, shards, rejects.close(), {k: asdict(v) for k, v in stats.items()}, targets=targets
     )
     result.seconds = time.perf_counter() - start
     write_json_atomic(task_marker(output, task.id), asdict(result))

@@ -23,7 +23,7 @@ from tqdm import tqdm
 from spfactory.core.components import Stage, Task
 from spfactory.core.engine import Pipeline, recipe_from_json, run_task
 from spfactory.core.errors import UserError
-from spfactory.core.output import TaskResult
+from spfactory.core.output import RejectLog, TaskResult
 from spfactory.core.recipe import recipe_hash
 from spfactory.core.sample import Reject
 
@@ -99,7 +99,7 @@ class LocalExecutor(Executor):
                             todo.appendleft(task)
                         else:
                             reason = f"its worker process died in each of {self.attempts} attempts ({worker.death()})"
-                            yield failed_result(recipe, task, reason)
+                            yield failed_result(recipe, task, output, reason)
                     else:
                         if result is not None:
                             yield result
@@ -108,10 +108,11 @@ class LocalExecutor(Executor):
                 worker.stop()
 
 
-def failed_result(recipe, task: Task, reason: str) -> TaskResult:
+def failed_result(recipe, task: Task, output: Path, reason: str) -> TaskResult:
     """A task that made nothing: a reject says why, and no marker is written, so a re-run tries it again."""
-    reject = Reject(task.id, reason, {"items": len(task.items)}, stage="worker")
-    return TaskResult(task.id, recipe_hash(recipe), [], [asdict(reject)], {}, failed=reason)
+    rejects = RejectLog(output, task.id)
+    rejects.append(asdict(Reject(task.id, reason, {"items": len(task.items)}, stage="worker")))
+    return TaskResult(task.id, recipe_hash(recipe), [], rejects.close(), {}, failed=reason)
 
 
 class _Worker:
@@ -244,7 +245,7 @@ class RayExecutor(Executor):
                 ray.kill(actor, no_restart=True)
                 actor = runner.remote(recipe_json, pools, len(idle) + len(running))
                 reason = f"its Ray worker process died in every try Ray made (at most {self.attempts})"
-                result = failed_result(recipe, task, reason)
+                result = failed_result(recipe, task, output, reason)
             idle.append(actor)
             bar.update(len(task.items))
             yield result

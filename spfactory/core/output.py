@@ -1,8 +1,9 @@
 """The output folder: who may write it (the lock), what finished (task markers), and the files a
 run ends with (rejects.jsonl, stats.json, manifest.json), written from the markers in plan order.
 
-A task's marker records its shards, rejects and stats; a re-run skips tasks with an intact marker
-and redoes the rest, so a killed run resumes with no duplicates and no holes."""
+A task's marker records its shards, stats and its rejects file (each task streams its rejects to a
+file of its own as they happen, complete before the marker is written); a re-run skips tasks with an
+intact marker and redoes the rest, so a killed run resumes with no duplicates and no holes."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import contextlib
 import fcntl
 import json
 import os
+import shutil
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,7 +24,7 @@ from spfactory.core.errors import UserError
 from spfactory.core.recipe import recipe_hash
 from spfactory.core.sample import SCHEMA_VERSION
 
-STATE_DIR = ".spfactory"  # inside the output folder: the recipe it was made by, task markers
+STATE_DIR = ".spfactory"  # inside the output folder: the recipe it was made by, task markers, task rejects
 
 
 @dataclass
@@ -30,7 +32,7 @@ class TaskResult:
     task: str
     recipe_hash: str
     shards: list[dict]
-    rejects: list[dict]
+    rejects: dict  # the task's rejects file: {"path", "count", "bytes"} (RejectLog.close)
     stats: dict[str, dict]
     # what made the task's shards: a resume by another version is refused (see finished_results)
     spfactory_version: str = spfactory.__version__
@@ -46,6 +48,35 @@ class TaskResult:
 
 def task_marker(output: Path, task_id: str) -> Path:
     return output / STATE_DIR / "tasks" / f"{task_id}.json"
+
+
+def rejects_path(output: Path, task_id: str) -> Path:
+    return output / STATE_DIR / "rejects" / f"{task_id}.jsonl"
+
+
+class RejectLog:
+    """One task's rejects, each written as it happens as the line rejects.jsonl will hold, so no
+    process holds a task's rejects in memory. Written under a temporary name and renamed by
+    `close()`, before the task's marker: a marker never points at a partial file."""
+
+    def __init__(self, output: Path, task_id: str):
+        self.output, self.task, self.count = output, task_id, 0
+        self.path = rejects_path(output, task_id)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.path.unlink(missing_ok=True)  # an earlier attempt's: the task is being redone
+        self._tmp = self.path.with_name(self.path.name + ".tmp")
+        self._file = open(self._tmp, "w")
+
+    def append(self, reject: dict) -> None:
+        self._file.write(json.dumps({"task": self.task, **reject}) + "\n")
+        self.count += 1
+
+    def close(self) -> dict:
+        self._file.flush()
+        os.fsync(self._file.fileno())
+        self._file.close()
+        os.replace(self._tmp, self.path)
+        return {"path": str(self.path.relative_to(self.output)), "count": self.count, "bytes": self.path.stat().st_size}
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
@@ -140,7 +171,9 @@ def finished_results(output: Path, tasks: list[Task], current_hash: str) -> dict
             # (absent from markers written before they recorded the versions)
             made_by = data.get("spfactory_version"), data.get("schema_version")
             result = TaskResult(**data)
-        except (ValueError, KeyError, TypeError, AttributeError):  # a damaged marker: redo the task
+            files = [(s["path"], s["bytes"]) for s in result.shards]
+            files.append((str(rejects_path(output, task.id).relative_to(output)), result.rejects["bytes"]))
+        except (ValueError, KeyError, TypeError, AttributeError):  # a damaged marker (or an older kind): redo the task
             marker.unlink()
             continue
         if made_by != (spfactory.__version__, SCHEMA_VERSION):
@@ -151,22 +184,21 @@ def finished_results(output: Path, tasks: list[Task], current_hash: str) -> dict
                 f"{spfactory.__version__} (sample format {SCHEMA_VERSION}): resuming would mix samples of both in "
                 "one dataset. Pass --overwrite to delete it and start again, or choose a new output folder."
             )
-        intact = all(
-            (output / s["path"]).exists() and (output / s["path"]).stat().st_size == s["bytes"] for s in result.shards
-        )
+        intact = all((output / path).exists() and (output / path).stat().st_size == size for path, size in files)
         if result.recipe_hash == current_hash and intact:
             done[task.id] = result
     return done
 
 
 def finalize(output: Path, recipe, tasks: list[Task], results: dict[str, TaskResult], ran: int) -> dict:
-    """Write rejects.jsonl, stats.json and manifest.json from the task markers, in plan order."""
+    """Write rejects.jsonl (the tasks' rejects files, concatenated), stats.json and manifest.json
+    from the task markers, in plan order."""
     ordered = [results[t.id] for t in tasks if t.id in results]
     failed = [result for result in ordered if result.failed]
-    with open(output / "rejects.jsonl.tmp", "w") as f:
+    with open(output / "rejects.jsonl.tmp", "wb") as f:
         for result in ordered:
-            for reject in result.rejects:
-                f.write(json.dumps({"task": result.task, **reject}) + "\n")
+            with open(rejects_path(output, result.task), "rb") as part:
+                shutil.copyfileobj(part, f)  # a chunk at a time: constant memory however many rejects
     os.replace(output / "rejects.jsonl.tmp", output / "rejects.jsonl")
 
     totals: dict[str, dict] = {}
@@ -186,7 +218,7 @@ def finalize(output: Path, recipe, tasks: list[Task], results: dict[str, TaskRes
     stats = {
         "tasks": {"planned": len(tasks), "finished": len(ordered) - len(failed), "ran": ran, "failed": len(failed)},
         "samples": sum(r.samples for r in ordered),
-        "rejected": sum(len(r.rejects) for r in ordered),
+        "rejected": sum(r.rejects["count"] for r in ordered),
         "stages": totals,
         "targets": {**targets, "centre_share": centroids.centre_share(targets)},
     }
