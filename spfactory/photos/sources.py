@@ -7,7 +7,7 @@ then fetches and decodes it (spfactory.vision.images) and rejects what cannot be
 
   load       for local sources (`image_folder`, `hf_dataset`, `coco`): it asks the recipe's
              source for the item's bytes (`LocalSource.read_bytes`)
-  download   for URL sources (`laion_parquet`), in spfactory.photos.download
+  download   for URL sources (`laion_parquet`, in spfactory.photos.laion), in spfactory.photos.download
 
 Each stage refuses, before any work, a source meant for the other one, and says which to use.
 """
@@ -16,13 +16,11 @@ from __future__ import annotations
 
 import json
 import os
-import re
 from collections.abc import Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any
 
-import numpy as np
-from pydantic import Field, model_validator
+from pydantic import Field
 
 from spfactory.core import registry
 from spfactory.core.components import Source, Stage, StageCheckError, Task, chunk_tasks
@@ -33,12 +31,7 @@ from spfactory.core.sample import Reject, Sample, hashed_key
 from spfactory.photos.vocabulary import PROMPTS
 from spfactory.vision.images import ImageError, ImageParams, decode_image, set_image
 
-if TYPE_CHECKING:  # pyarrow takes a quarter of a second to import: only LAION sources read parquet
-    import pyarrow as pa
-
 IMAGE_EXTENSIONS = [".jpg", ".jpeg", ".png", ".webp", ".bmp", ".gif", ".tif", ".tiff"]
-PAPER_QUERIES = ["living room", "bedroom", "kitchen"]  # what the paper retrieved from LAION
-_ROWS_PER_READ = 65536  # parquet rows (and embedding rows) held in memory at a time
 
 
 class SplitParams(Params):
@@ -288,189 +281,6 @@ def _coco_rle(segmentation, width: int, height: int) -> dict | None:
     else:
         rle = coco_mask.frPyObjects(segmentation, height, width)
     return {"size": [int(v) for v in rle["size"]], "counts": rle["counts"].decode("ascii")}
-
-
-# --------------------------------------------------------------------------- laion_parquet
-
-
-class KnnParams(Params):
-    embeddings: str = Field(description=".npy file of N x D image embeddings (e.g. CLIP), row i = metadata row i")
-    metadata: str = Field(description="parquet file or folder of parts with the N rows the embeddings belong to")
-    query_embeddings: str = Field(description=".npy file of Q x D query embeddings (e.g. CLIP text of the queries)")
-    k: int = Field(100, ge=1, description="neighbours taken per query")
-    min_similarity: float | None = Field(None, ge=-1, le=1, description="drop neighbours with a lower cosine")
-
-
-class LaionParams(SplitParams):
-    path: str | None = Field(None, description="LAION-style metadata: a parquet file or a folder of parts")
-    url_column: str = Field("url", description="column of image URLs")
-    caption_column: str = Field("caption", description="column of captions (matched against `queries`)")
-    width_column: str = Field("width", description="column of image widths (used by min_width)")
-    height_column: str = Field("height", description="column of image heights (used by min_height)")
-    queries: list[str] = Field(PAPER_QUERIES, description="keep rows whose caption matches one of these; [] keeps all")
-    match: Literal["words", "regex"] = Field(
-        "words", description="words: whole words, any case, any spacing; regex: RE2 expressions, any case"
-    )
-    min_width: int | None = Field(None, ge=1, description="drop images listed as narrower than this")
-    min_height: int | None = Field(None, ge=1, description="drop images listed as lower than this")
-    knn: KnnParams | None = Field(None, description="also take the nearest neighbours of query embeddings")
-
-    @model_validator(mode="after")
-    def _something_to_read(self):
-        if self.path is None and self.knn is None:
-            raise ValueError("give `path` (metadata parquet), `knn` (an embedding index), or both")
-        return self
-
-
-@register("source")
-class LaionParquet(UrlSource):
-    """Image URLs from LAION-style metadata parquet: rows whose caption matches the queries,
-    together with (optionally) the nearest neighbours of query embeddings in an embedding index.
-    A URL listed twice is taken once."""
-
-    name = "laion_parquet"
-    Params = LaionParams
-
-    def plan(self) -> list[Task]:
-        p = self.params
-        found: dict[str, dict] = {}  # url -> item, in the order found
-        if p.path is not None:
-            captions = [p.caption_column] if p.queries else []
-            self._collect(found, self._rows(p.path, self._caption_filter(), captions))
-        if p.knn is not None and not self._full(found):
-            similarity = knn_rows(p.knn)
-            rows = self._rows(p.knn.metadata, _rows_among(similarity), [])
-            self._collect(found, ((i, {**row, "similarity": similarity[i]}) for i, row in rows))
-        return plan_tasks(list(found.values()), p)
-
-    def read(self, task: Task) -> Iterator[Sample]:
-        for item in task.items:
-            extra = {name: item[name] for name in ("caption", "similarity") if item.get(name) is not None}
-            if item.get("width") and item.get("height"):
-                extra["listed_size"] = [item["width"], item["height"]]
-            yield new_sample("url", item["url"], **extra)
-
-    def _full(self, found: dict) -> bool:
-        return self.params.limit is not None and len(found) >= self.params.limit
-
-    def _collect(self, found: dict[str, dict], rows: Iterator[tuple[int, dict]]) -> None:
-        for _, row in rows:
-            if self._full(found):
-                return
-            found.setdefault(row["url"], row)
-
-    def _caption_filter(self):
-        p = self.params
-        if not p.queries:
-            return None
-        if p.match == "words":
-            words = [r"\s+".join(re.escape(word) for word in query.split()) for query in p.queries]
-            pattern = r"\b(?:" + "|".join(words) + r")\b"
-        else:
-            pattern = "|".join(f"(?:{query})" for query in p.queries)
-        import pyarrow as pa
-        import pyarrow.compute as pc
-
-        def keep(batch: pa.RecordBatch, offset: int) -> pa.Array:
-            try:
-                return pc.match_substring_regex(batch.column(p.caption_column), pattern, ignore_case=True)
-            except pa.ArrowInvalid as error:
-                raise RecipeError(f"source.queries: not a valid regular expression: {error}") from None
-
-        return keep
-
-    def _rows(self, path: str, keep, keep_columns: list[str]) -> Iterator[tuple[int, dict]]:
-        """(row number, row) of the parquet file(s) at `path` that pass `keep` and the size limits,
-        read one batch of rows at a time so memory stays flat however big the files are."""
-        import pyarrow.compute as pc
-        import pyarrow.parquet as pq
-
-        p = self.params
-        limits = [(c, m) for c, m in ((p.width_column, p.min_width), (p.height_column, p.min_height)) if m is not None]
-        needed = [p.url_column, *keep_columns, *(c for c, _ in limits)]
-        offset = 0
-        for file in parquet_files(path):
-            parquet = pq.ParquetFile(file)
-            present = parquet.schema_arrow.names
-            missing = [c for c in needed if c not in present]
-            if missing:
-                raise RecipeError(f"source: {file} has no column {missing} (it has {present}); set the *_column keys")
-            wanted = [p.caption_column, p.width_column, p.height_column]
-            columns = list(dict.fromkeys(needed + [c for c in wanted if c in present]))
-            names = [self._item_name(c) for c in columns]
-            for batch in parquet.iter_batches(batch_size=_ROWS_PER_READ, columns=columns):
-                mask = pc.is_valid(batch.column(p.url_column))
-                if keep is not None:
-                    mask = pc.and_(mask, keep(batch, offset))
-                for column, minimum in limits:
-                    mask = pc.and_(mask, pc.greater_equal(batch.column(column), minimum))
-                mask = pc.fill_null(mask, False)
-                indices = np.flatnonzero(mask.to_numpy(zero_copy_only=False)) + offset
-                yield from zip(indices.tolist(), batch.filter(mask).rename_columns(names).to_pylist())
-                offset += len(batch)
-
-    def _item_name(self, column: str) -> str:
-        p = self.params
-        return {p.url_column: "url", p.caption_column: "caption", p.width_column: "width", p.height_column: "height"}[
-            column
-        ]
-
-
-def _rows_among(rows: dict[int, float]):
-    """A `keep` filter taking the given row numbers."""
-    chosen = np.array(sorted(rows), np.int64)
-
-    def keep(batch: pa.RecordBatch, offset: int) -> pa.Array:
-        import pyarrow as pa
-
-        lo, hi = np.searchsorted(chosen, [offset, offset + len(batch)])
-        mask = np.zeros(len(batch), bool)
-        mask[chosen[lo:hi] - offset] = True
-        return pa.array(mask)
-
-    return keep
-
-
-def parquet_files(path: str | Path) -> list[Path]:
-    path = Path(path)
-    files = sorted(path.rglob("*.parquet")) if path.is_dir() else [path] if path.is_file() else []
-    if not files:
-        raise RecipeError(f"source: no parquet file at {path}")
-    return files
-
-
-def knn_rows(knn: KnnParams) -> dict[int, float]:
-    """Metadata row -> best cosine similarity, for the union of every query's `k` nearest rows."""
-    embeddings = np.load(knn.embeddings, mmap_mode="r")  # memory-mapped: read in chunks below
-    queries = np.atleast_2d(np.load(knn.query_embeddings)).astype(np.float32)
-    if embeddings.ndim != 2 or queries.shape[1] != embeddings.shape[1]:
-        raise RecipeError(
-            f"source.knn: embeddings {embeddings.shape} and query_embeddings {queries.shape} "
-            "must be N x D and Q x D with the same D"
-        )
-    import pyarrow.parquet as pq
-
-    listed = sum(pq.ParquetFile(f).metadata.num_rows for f in parquet_files(knn.metadata))
-    if listed != len(embeddings):
-        raise RecipeError(f"source.knn: {len(embeddings)} embeddings but {listed} metadata rows; they must be aligned")
-    queries /= np.maximum(np.linalg.norm(queries, axis=1, keepdims=True), 1e-12)
-    k = min(knn.k, len(embeddings))
-    best = np.full((len(queries), 0), -np.inf, np.float32)
-    best_rows = np.zeros((len(queries), 0), np.int64)
-    for start in range(0, len(embeddings), _ROWS_PER_READ):
-        chunk = np.asarray(embeddings[start : start + _ROWS_PER_READ], np.float32)
-        chunk = chunk / np.maximum(np.linalg.norm(chunk, axis=1, keepdims=True), 1e-12)
-        sims = np.concatenate([best, queries @ chunk.T], axis=1)
-        rows = np.concatenate(
-            [best_rows, np.broadcast_to(np.arange(start, start + len(chunk)), (len(queries), len(chunk)))], axis=1
-        )
-        top = np.argpartition(-sims, k - 1, axis=1)[:, :k] if sims.shape[1] > k else np.argsort(-sims, axis=1)
-        best, best_rows = np.take_along_axis(sims, top, 1), np.take_along_axis(rows, top, 1)
-    chosen: dict[int, float] = {}
-    for row, sim in zip(best_rows.ravel().tolist(), best.ravel().tolist()):
-        if knn.min_similarity is None or sim >= knn.min_similarity:
-            chosen[row] = max(sim, chosen.get(row, -1.0))
-    return chosen
 
 
 # --------------------------------------------------------------------------- load

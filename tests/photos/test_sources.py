@@ -1,4 +1,4 @@
-"""Image decoding, the four image sources and the load stage (through the real engine)."""
+"""Image decoding, the local image sources and the load stage (through the real engine); LAION: test_laion.py."""
 
 from __future__ import annotations
 
@@ -6,8 +6,6 @@ import json
 import os
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 import pytest
 from PIL import Image
 
@@ -16,7 +14,7 @@ from spfactory.core.masks import decode_rle, encode_rle, mask_area, mask_bbox
 from spfactory.core.recipe import RecipeError, validate_recipe
 from spfactory.core.sample import hashed_key
 from spfactory.photos import sources
-from spfactory.photos.sources import LaionParquet, Load, knn_rows
+from spfactory.photos.sources import Load
 from spfactory.vision.images import ImageError, ImageParams, decode_image
 from tests.photos.conftest import BLUE, RED, encode, halves, near, run_build
 
@@ -115,143 +113,6 @@ def test_load_refuses_sources_it_cannot_read():
         )
         with pytest.raises(StageCheckError, match=message):
             Load(recipe.stages[0], recipe).check()
-
-
-# --------------------------------------------------------------------------- laion_parquet
-
-ROWS = [  # url, caption, width, height
-    ("http://a/0.jpg", "Cozy LIVING   room with a sofa", 640, 480),
-    ("http://a/1.jpg", "bedrooms for sale", 640, 480),
-    ("http://a/2.jpg", "a modern kitchen.", 800, 600),
-    ("http://a/3.jpg", None, 640, 480),
-    ("http://a/4.jpg", "kitchenette", 640, 480),
-    (None, "bedroom without a url", 640, 480),
-    ("http://a/0.jpg", "the same url again: bedroom", 640, 480),
-    ("http://a/7.jpg", "a narrow bedroom", 100, 500),
-]
-
-
-def write_parts(folder, rows, names=("url", "caption", "width", "height"), parts=2) -> str:
-    folder.mkdir(parents=True, exist_ok=True)
-    per_part = -(-len(rows) // parts)
-    for part in range(parts):
-        chunk = rows[part * per_part : (part + 1) * per_part]
-        columns = {name: [row[i] for row in chunk] for i, name in enumerate(names)}
-        pq.write_table(pa.table(columns), folder / f"part-{part:05d}.parquet", row_group_size=2)
-    return str(folder)
-
-
-def laion(tmp_path=None, **params) -> LaionParquet:
-    recipe = validate_recipe(
-        {
-            "name": "t",
-            "output": "unused",
-            "categories": ["vase"],
-            "source": {"kind": "laion_parquet", **params},
-            "stages": [{"stage": "download"}],
-        }
-    )
-    return LaionParquet(recipe.source, recipe)
-
-
-def planned_urls(source: LaionParquet) -> list[str]:
-    return [item["url"] for task in source.plan() for item in task.items]
-
-
-@pytest.fixture
-def small_reads(monkeypatch):
-    """Read parquet and embeddings 2 rows at a time, so batching and merging are exercised."""
-    monkeypatch.setattr(sources, "_ROWS_PER_READ", 2)
-
-
-def test_laion_caption_queries(tmp_path, small_reads):
-    path = write_parts(tmp_path / "meta", ROWS)
-    assert planned_urls(laion(path=path)) == ["http://a/0.jpg", "http://a/2.jpg", "http://a/7.jpg"]
-    assert planned_urls(laion(path=path, min_width=200)) == ["http://a/0.jpg", "http://a/2.jpg"]
-    assert planned_urls(laion(path=path, min_height=490)) == ["http://a/2.jpg", "http://a/7.jpg"]
-    assert planned_urls(laion(path=path, queries=["kitchen\\w*"], match="regex")) == [
-        "http://a/2.jpg",
-        "http://a/4.jpg",
-    ]
-    assert planned_urls(laion(path=path, limit=1)) == ["http://a/0.jpg"]
-    assert len(planned_urls(laion(path=path, queries=[]))) == 6  # every row with a url, duplicates once
-    with pytest.raises(RecipeError, match="not a valid regular expression"):
-        laion(path=path, queries=["("], match="regex").plan()
-
-
-def test_laion_items_and_samples(tmp_path):
-    path = write_parts(tmp_path / "meta", ROWS, parts=1)
-    source = laion(path=path, items_per_task=2, val_fraction=0.5)
-    tasks = source.plan()
-    assert [(t.id, t.split) for t in tasks] == [("train-000000", "train"), ("val-000000", "val")]
-    assert tasks[0].items[0] == {
-        "url": "http://a/0.jpg",
-        "caption": "Cozy LIVING   room with a sofa",
-        "width": 640,
-        "height": 480,
-    }
-    sample = next(source.read(tasks[0]))
-    assert sample.key == hashed_key("http://a/0.jpg") and sample.files == {}
-    assert sample.meta["source"] == {"kind": "url", "uri": "http://a/0.jpg"}
-    assert sample.meta["extra"] == {"caption": "Cozy LIVING   room with a sofa", "listed_size": [640, 480]}
-
-
-def test_laion_column_names_are_configurable(tmp_path):
-    path = write_parts(tmp_path / "meta", ROWS, names=("URL", "TEXT", "W", "H"))
-    source = laion(
-        path=path, url_column="URL", caption_column="TEXT", width_column="W", height_column="H", min_width=200
-    )
-    assert planned_urls(source) == ["http://a/0.jpg", "http://a/2.jpg"]
-    with pytest.raises(RecipeError, match=r"has no column \['url', 'caption'\]"):
-        laion(path=path).plan()
-
-
-EMBEDDINGS = np.array([[1, 0, 0], [0.9, 0.1, 0], [0, 1, 0], [0, 0.8, 0.2], [0, 0, 1], [-1, 0, 0]], np.float32)
-QUERIES = np.array([[2, 0, 0], [0, 1, 0]], np.float32)  # norms differ: cosine does not care
-
-
-def knn_files(tmp_path, rows: int = 6) -> dict:
-    np.save(tmp_path / "emb.npy", EMBEDDINGS[:rows])
-    np.save(tmp_path / "queries.npy", QUERIES)
-    metadata = write_parts(tmp_path / "knn-meta", [(f"http://k/{i}.jpg", f"picture {i}", 640, 480) for i in range(6)])
-    return {
-        "embeddings": str(tmp_path / "emb.npy"),
-        "query_embeddings": str(tmp_path / "queries.npy"),
-        "metadata": metadata,
-    }
-
-
-def test_knn_takes_the_union_of_each_querys_neighbours(tmp_path, small_reads):
-    files = knn_files(tmp_path)
-    params = laion(knn={**files, "k": 2}).params.knn
-    found = knn_rows(params)
-    assert sorted(found) == [0, 1, 2, 3]  # q0 -> rows 0, 1; q1 -> rows 2, 3
-    assert found[0] == pytest.approx(1.0) and found[1] == pytest.approx(0.9 / np.hypot(0.9, 0.1))
-    assert found[3] == pytest.approx(0.8 / np.hypot(0.8, 0.2))
-    strict = laion(knn={**files, "k": 2, "min_similarity": 0.98}).params.knn
-    assert sorted(knn_rows(strict)) == [0, 1, 2]
-
-
-def test_knn_and_captions_together(tmp_path, small_reads):
-    files = knn_files(tmp_path)
-    captions = write_parts(
-        tmp_path / "meta", [("http://k/1.jpg", "a kitchen", 1, 1), ("http://a/9.jpg", "bedroom", 1, 1)]
-    )
-    items = [item for task in laion(path=captions, knn={**files, "k": 2}).plan() for item in task.items]
-    assert [item["url"] for item in items] == [
-        "http://k/1.jpg",
-        "http://a/9.jpg",
-        "http://k/0.jpg",
-        "http://k/2.jpg",
-        "http://k/3.jpg",
-    ]
-    assert "similarity" not in items[0] and items[2]["similarity"] == pytest.approx(1.0)
-
-
-def test_knn_misaligned_index_is_refused(tmp_path):
-    files = knn_files(tmp_path, rows=5)
-    with pytest.raises(RecipeError, match="5 embeddings but 6 metadata rows"):
-        laion(knn=files).plan()
 
 
 # --------------------------------------------------------------------------- hf_dataset
