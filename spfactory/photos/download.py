@@ -1,13 +1,16 @@
 """The `download` stage: fetches the image URLs of a URL source (`laion_parquet`) into pixels.
 
-Per batch, a thread pool fetches the URLs concurrently. Each fetch follows redirects itself
+A thread pool fetches the URLs concurrently as a sliding window over the stage's input: each
+image is handed on as it arrives, so a slow or stalled URL holds back no other (only the end of
+a batch, by default a whole task, waits for its last URL). Each fetch follows redirects itself
 (so every hop is checked), refuses non-http(s) URLs and, unless allowed, hosts that resolve to
 loopback, private or link-local addresses (SSRF: a URL list must not reach your own network),
 honours X-Robots-Tag noai / noimageai opt-outs, checks the content type, stops reading past
 `max_bytes` or the time limit, and decodes the body with spfactory.vision.images. Transient
-failures (timeouts, connection errors, HTTP 429 and 5xx) are retried with exponential
-backoff, and once more at the end of the batch after a pause. Every failure is a `Reject`
-with a precise reason ("HTTP 404", "timed out after 10 s", "not an image (text/html)", ...).
+failures (connection errors, HTTP 429 and 5xx) are retried at once with exponential backoff,
+then once more after a pause while the other URLs go on (the retry pass). A timeout is transient
+too but not tried again: a stalled URL costs one `timeout_s`. Every failure is a `Reject` with a
+precise reason ("HTTP 404", "timed out after 10 s", "not an image (text/html)", ...).
 
 Known limit: the address check resolves the host before requests does, so a DNS server that
 answers differently the second time (DNS rebinding) could still point a request inward."""
@@ -19,8 +22,9 @@ import re
 import socket
 import threading
 import time
+from collections import deque
 from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 from urllib.parse import urljoin, urlsplit
@@ -52,15 +56,26 @@ DEFAULT_USER_AGENT = (
 class DownloadParams(ImageParams):
     threads: int = Field(32, ge=1, le=1024, description="URLs fetched at the same time")
     batch_size: int = Field(
-        256,
+        4096,
         ge=1,
-        description="URLs handed to the threads together (a batch waits for its slowest URL; the retry pass runs per batch)",
+        description="URLs taken from the source at a time; the threads work through them as a sliding window, "
+        "handing on each image as it arrives, and only the batch's end waits for its last URL",
     )
-    timeout_s: float = Field(10.0, gt=0, description="time limit for one attempt: connecting, headers and body")
-    retries: int = Field(1, ge=0, description="immediate further attempts after a transient failure")
+    timeout_s: float = Field(
+        10.0,
+        gt=0,
+        description="time limit for one attempt: connecting, headers and body; a URL that timed out is not tried again",
+    )
+    retries: int = Field(
+        1, ge=0, description="immediate further attempts after a transient failure other than a timeout (429, 5xx, ...)"
+    )
     backoff_s: float = Field(0.5, ge=0, description="wait before the first immediate retry; doubles each time")
-    retry_pass: bool = Field(True, description="retry transient failures once more at the end of each batch")
-    retry_pass_pause_s: float = Field(1.0, ge=0, description="pause before that retry pass")
+    retry_pass: bool = Field(
+        True, description="try a URL that still failed transiently (not by timing out) once more, after a pause"
+    )
+    retry_pass_pause_s: float = Field(
+        1.0, ge=0, description="pause between a URL's failure and its retry pass (the other URLs go on meanwhile)"
+    )
     max_bytes: int = Field(20_000_000, ge=1, description="refuse bodies larger than this (reading stops there)")
     max_redirects: int = Field(5, ge=0, description="redirects followed before giving up")
     respect_opt_outs: bool = Field(True, description="skip images whose X-Robots-Tag says noai or noimageai")
@@ -78,6 +93,18 @@ class FetchError(Exception):
     def __init__(self, reason: str, transient: bool = False):
         super().__init__(reason)
         self.reason, self.transient = reason, transient
+
+    @property
+    def retryable(self) -> bool:
+        return self.transient and not isinstance(self, TimedOut)
+
+
+class TimedOut(FetchError):
+    """An attempt that used up its timeout_s. Transient, yet not tried again: a server that sent
+    nothing for that long rarely answers a second later, and each try would cost a timeout_s more."""
+
+    def __init__(self, params: DownloadParams):
+        super().__init__(f"timed out after {params.timeout_s:g} s", transient=True)
 
 
 @dataclass
@@ -107,12 +134,12 @@ def fetch(session: requests.Session, url: str, params: DownloadParams) -> Fetche
 
 
 def fetch_with_retries(session: requests.Session, url: str, params: DownloadParams) -> Fetched:
-    """`fetch`, tried again after transient failures, waiting backoff_s, 2 * backoff_s, ..."""
+    """`fetch`, tried again after retryable failures, waiting backoff_s, 2 * backoff_s, ..."""
     for attempt in range(params.retries):
         try:
             return fetch(session, url, params)
         except FetchError as error:
-            if not error.transient:
+            if not error.retryable:
                 raise
         time.sleep(params.backoff_s * 2**attempt)
     return fetch(session, url, params)
@@ -202,7 +229,7 @@ def _left(deadline: float, params: DownloadParams) -> float:
 
 
 def _timed_out(params: DownloadParams) -> FetchError:
-    return FetchError(f"timed out after {params.timeout_s:g} s", transient=True)
+    return TimedOut(params)
 
 
 def _failure(error: requests.RequestException, params: DownloadParams) -> FetchError:
@@ -244,18 +271,33 @@ class Download(Stage):
         self._sessions = threading.local()  # one keep-alive session per thread
 
     def process(self, batch: list[Sample], task: Task) -> Iterator[Sample | Reject]:
-        outcomes = list(self._pool.map(self._attempt, batch))
-        again = [i for i, outcome in enumerate(outcomes) if isinstance(outcome, FetchError) and outcome.transient]
-        if again and self.params.retry_pass:
-            time.sleep(self.params.retry_pass_pause_s)  # give a busy or flaky server a moment
-            for i, outcome in zip(again, self._pool.map(self._attempt, [batch[i] for i in again])):
-                outcomes[i] = outcome
-        for sample, outcome in zip(batch, outcomes):
-            if isinstance(outcome, FetchError):
-                url = sample.meta["source"]["uri"]
-                yield Reject(sample.key, outcome.reason, {"url": url, "transient": outcome.transient})
-            else:
-                yield outcome
+        """Each URL's image (or reject) in the order they arrive (ties in input order). At most
+        2 x threads URLs are out at once, fetching or fetched and not yet taken, which bounds the
+        images held while the stages after this one work."""
+        todo, window, pause = deque(enumerate(batch)), 2 * self.params.threads, self.params.retry_pass_pause_s
+        retry_pass: deque[tuple[float, int, Sample]] = deque()  # (when, position, sample): due in failure order
+        running: dict = {}  # future -> (position, sample, whether this is its last try)
+        while todo or retry_pass or running:
+            while retry_pass and retry_pass[0][0] <= time.monotonic() and len(running) < window:
+                _, position, sample = retry_pass.popleft()
+                running[self._pool.submit(self._attempt, sample)] = (position, sample, True)
+            while todo and len(running) < window:
+                position, sample = todo.popleft()
+                running[self._pool.submit(self._attempt, sample)] = (position, sample, not self.params.retry_pass)
+            # wake at the next completion, or when the next retry is due if there is room for it
+            # (with nothing running, this sleeps until then)
+            next_due = retry_pass[0][0] - time.monotonic() if retry_pass and len(running) < window else None
+            done, _ = wait(running, timeout=next_due, return_when=FIRST_COMPLETED)
+            for future in sorted(done, key=lambda f: running[f][0]):  # the keys are taken before any pop
+                position, sample, last = running.pop(future)
+                outcome = future.result()
+                if isinstance(outcome, FetchError) and outcome.retryable and not last:
+                    retry_pass.append((time.monotonic() + pause, position, sample))
+                elif isinstance(outcome, FetchError):
+                    url = sample.meta["source"]["uri"]
+                    yield Reject(sample.key, outcome.reason, {"url": url, "transient": outcome.transient})
+                else:
+                    yield outcome
 
     def _attempt(self, sample: Sample) -> Sample | FetchError:
         try:

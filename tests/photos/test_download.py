@@ -15,6 +15,7 @@ import requests
 
 from spfactory.core.components import StageCheckError, Task
 from spfactory.core.recipe import validate_recipe
+from spfactory.core.sample import Reject
 from spfactory.photos.download import Download, DownloadParams, FetchError, check_url, fetch_with_retries, opt_out
 from spfactory.photos.sources import new_sample
 from tests.photos.conftest import BLUE, RED, near, run_build
@@ -87,6 +88,8 @@ def server(images):
         "/missing.jpg": Reply(404, b"not found", "text/plain"),
         "/flaky.jpg": lambda hit: Reply(500, b"oops", "text/plain") if hit == 1 else Reply(body=good),
         "/flaky-again.jpg": lambda hit: Reply(503, b"busy", "text/plain") if hit == 1 else Reply(body=good),
+        "/flaky-twice.jpg": lambda hit: Reply(503, b"busy", "text/plain") if hit <= 2 else Reply(body=good),
+        **{f"/many/{i}.jpg": Reply(body=good) for i in range(12)},
         "/slow.jpg": Reply(body=good, delay_s=4 * TIMEOUT_S),
         "/loop": Reply(302, b"", "text/plain", {"Location": "/loop"}),
         "/redirect": Reply(301, b"", "text/plain", {"Location": "/good.jpg"}),
@@ -156,8 +159,8 @@ def test_download_through_the_engine(server, images, tmp_path):
     }
     assert all(r["stage"] == "download" for r in run.rejects)
     assert {r["detail"]["transient"] for r in run.rejects if r["detail"]["url"] == url("/slow.jpg")} == {True}
-    # the 500 was retried at the end of the batch and succeeded; the slow one was tried twice too
-    assert server.hits["/flaky.jpg"] == 2 and server.hits["/slow.jpg"] == 2 and server.hits["/missing.jpg"] == 1
+    # the 500 was retried in the retry pass and succeeded; the stalled one had its timeout_s, once
+    assert server.hits["/flaky.jpg"] == 2 and server.hits["/slow.jpg"] == 1 and server.hits["/missing.jpg"] == 1
 
     samples = run.by_uri()
     kept = ["/good.jpg", "/alpha.png", "/exif.jpg", "/cmyk.jpg", "/gray16.png", "/rgb16.png", "/gray.png",
@@ -210,6 +213,37 @@ def stage(**params) -> Download:
     download = Download(recipe.stages[0], recipe)
     download.setup()
     return download
+
+
+def test_each_image_is_handed_on_as_it_arrives_and_a_stalled_url_costs_one_timeout(server):
+    download = stage(
+        allow_private_addresses=True, threads=4, timeout_s=TIMEOUT_S, retries=1, backoff_s=0.05, retry_pass_pause_s=0.1
+    )
+    paths = ["/slow.jpg", *(f"/many/{i}.jpg" for i in range(12)), "/flaky-twice.jpg"]
+    before = {p: server.hits[p] for p in paths}
+    start, arrivals = time.perf_counter(), []  # (url, outcome, seconds since the start)
+    for outcome in download.process([new_sample("url", server.url(p)) for p in paths], Task("t", "train", [])):
+        url = outcome.detail["url"] if isinstance(outcome, Reject) else outcome.meta["source"]["uri"]
+        arrivals.append((url, outcome, time.perf_counter() - start))
+    *rest, (last_url, stalled, stalled_at) = arrivals
+    assert last_url == server.url("/slow.jpg") and stalled.reason == f"timed out after {TIMEOUT_S:g} s"
+    assert stalled.detail["transient"] and server.hits["/slow.jpg"] - before["/slow.jpg"] == 1  # not tried again
+    assert TIMEOUT_S <= stalled_at < 1.8 * TIMEOUT_S  # one timeout_s, not (1 + retries) x 2 of them
+    # the rest came through meanwhile: at once, or after an immediate retry (503) and the retry pass (503 again)
+    assert sorted(url for url, _, _ in rest) == sorted(server.url(p) for p in paths[1:])
+    assert not any(isinstance(outcome, Reject) for _, outcome, _ in rest)
+    assert server.hits["/flaky-twice.jpg"] - before["/flaky-twice.jpg"] == 3
+
+
+def test_at_most_two_windows_of_threads_are_out_at_once(server):
+    download = stage(allow_private_addresses=True, threads=2, timeout_s=TIMEOUT_S)
+    paths = [f"/many/{i}.jpg" for i in range(12)]
+    before = sum(server.hits[p] for p in paths)
+    outcomes = download.process([new_sample("url", server.url(p)) for p in paths], Task("t", "train", []))
+    first = next(outcomes)
+    time.sleep(0.3)  # a slow stage after this one: fetching stops at 2 x threads images not yet taken
+    assert sum(server.hits[p] for p in paths) - before == 4
+    assert len([first, *outcomes]) == 12 and sum(server.hits[p] for p in paths) - before == 12
 
 
 def test_loopback_is_refused_unless_allowed(server):
