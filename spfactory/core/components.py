@@ -13,6 +13,8 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+from pydantic import create_model
+
 from spfactory.core.errors import UserError
 from spfactory.core.recipe import Params
 
@@ -59,18 +61,31 @@ class StageCheckError(UserError, ValueError):
 class Stage:
     """One step: a batch of items in, the survivors (or `Reject`s) out.
 
-    `setup()` runs once per worker process before its first task (load models there)."""
+    `setup()` runs once per worker process before its first task (load models there).
+
+    A stage has no backend, one fixed `backend` (its own class), or a `backend_kind`: then every
+    registered component of that kind (e.g. each `detector`) is a backend of it, picked by the
+    recipe's `backend:`, with the parameters `params_for` gives."""
 
     name: ClassVar[str]
-    backend: ClassVar[str | None] = None
+    backend: str | None = None  # with a backend_kind, the recipe's choice, set per instance
+    backend_kind: ClassVar[str | None] = None
     Params: ClassVar[type[Params]] = Params
     resources: ClassVar[Resources] = Resources()
 
     def __init__(self, params: Params, recipe):
         self.params, self.recipe = params, recipe
+        if self.backend_kind:
+            self.backend = params.backend
         # seconds by part of the work (e.g. build / render / label), added up by the stage;
         # the engine reports each task's share in stats.json under the stage's `parts`
         self.timings: dict[str, float] = defaultdict(float)
+
+    @classmethod
+    def params_for(cls, backend: type) -> type[Params]:
+        """The recipe parameters of this stage with `backend` (a `backend_kind` component): the stage's
+        own, then the backend's `Params` (whose defaults win, e.g. its standard model)."""
+        return create_model(cls.Params.__name__, __base__=(backend.Params, cls.Params), __doc__=cls.Params.__doc__)
 
     def check(self) -> None:
         """Cheap checks run once before any task, in the main process (e.g. that a model

@@ -58,10 +58,17 @@ def component_union(kinds: str | tuple[str, ...], key: str):
     members = []
     kinds = (kinds,) if isinstance(kinds, str) else kinds
     for tag_name, cls in [item for kind in kinds for item in registry.components(kind).items()]:
+        backend = registry.untag(tag_name)[1]
         fields: dict[str, Any] = {key: (Literal[cls.name], ...)}
-        if getattr(cls, "backend", None):
-            fields["backend"] = (Literal[cls.backend], ...)
-        model = create_model(f"{cls.__name__}Config", __base__=cls.Params, __doc__=cls.__doc__, **fields)
+        if backend:
+            fields["backend"] = (Literal[backend], ...)
+        params, name, doc = cls.Params, cls.__name__, cls.__doc__
+        if getattr(cls, "backend_kind", None):  # one stage class, a member per registered backend
+            backend_class = registry.lookup(cls.backend_kind, backend)
+            params, name = cls.params_for(backend_class), f"{name}{backend_class.__name__}"
+            summary = (backend_class.__doc__ or backend).split("\n\n")[0]  # the docstring's first paragraph
+            doc = f"{doc} Backend {backend}: {summary}"
+        model = create_model(f"{name}Config", __base__=params, __doc__=doc, **fields)
         members.append(Annotated[model, Tag(tag_name)])
 
     def discriminate(value: Any) -> str | None:

@@ -3,7 +3,8 @@
 Kinds: `source` and `stage` (the pipeline), `detector`, `segmenter` and `inpainter` (model
 backends), `method` and `metric` (evaluation), `predictor` (embodied placement). A component is
 a class with a `name` (and for some kinds a `backend`) that registers itself with
-`@register(kind)` when its module is imported. Built-in modules are found through the
+`@register(kind)` when its module is imported. A stage with a `backend_kind` (detect: "detector")
+has every registered component of that kind as a backend: one stage class, one entry per backend. Built-in modules are found through the
 `spfactory.components` entry point group in pyproject.toml, so the core never imports the layers
 above it, and other packages can add their own components the same way. Component modules keep
 their heavy imports (torch, models, the simulator) inside the functions that use them, so
@@ -29,6 +30,12 @@ class UnknownComponent(UserError, LookupError):
 
 def tag(name: str, backend: str | None) -> str:
     return f"{name}:{backend}" if backend else name
+
+
+def untag(key: str) -> tuple[str, str | None]:
+    """`tag`'s name and backend back."""
+    name, _, backend = key.partition(":")
+    return name, backend or None
 
 
 def register(kind: str):
@@ -57,8 +64,16 @@ def load_components() -> None:
 
 
 def components(kind: str) -> dict[str, type]:
+    """Every `kind` by its tag (name, or name:backend); a stage with a `backend_kind` once per backend."""
     load_components()
-    return dict(sorted(_registry[kind].items()))
+    found: dict[str, type] = {}
+    for registered, cls in _registry[kind].items():
+        backend_kind = getattr(cls, "backend_kind", None)
+        keys = [tag(cls.name, backend) for backend in components(backend_kind)] if backend_kind else [registered]
+        for key in keys:
+            if found.setdefault(key, cls) is not cls:
+                raise ValueError(f"two {kind}s registered as {key!r}: {found[key].__module__} and {cls.__module__}")
+    return dict(sorted(found.items()))
 
 
 def lookup(kind: str, name: str, backend: str | None = None) -> type:
@@ -67,9 +82,9 @@ def lookup(kind: str, name: str, backend: str | None = None) -> type:
     key = tag(name, backend)
     if key in known:
         return known[key]
-    backends = sorted(k.split(":", 1)[1] for k in known if k.startswith(name + ":"))
+    backends = sorted(b for n, b in map(untag, known) if n == name and b)
     if backends:
         problem = f"has no backend {backend!r}" if backend else "needs a `backend`"
         raise UnknownComponent(f"{kind} {name!r} {problem}; valid backends: {', '.join(backends)}")
-    names = sorted({k.split(":", 1)[0] for k in known})
+    names = sorted({untag(k)[0] for k in known})
     raise UnknownComponent(f"unknown {kind} {name!r}; valid {kind}s: {', '.join(names)}")

@@ -1,7 +1,9 @@
 """`detect`: find the recipe's object categories in each image (files["orig.jpg"]).
 
-Backends: `owlv2`, `owlvit` and `grounding-dino` (open-vocabulary detectors from transformers,
-prompted with vocabulary.PROMPTS) and `coco` (no weights: the source's ground-truth boxes).
+Backends: every registered detector (spfactory.vision.detectors: `owlv2`, `owlvit` and
+`grounding-dino`, open-vocabulary detectors from transformers, prompted with vocabulary.PROMPTS)
+and `coco` (no weights: the source's ground-truth boxes; its own stage class, since it reads the
+source's annotations, not the image).
 Every backend then keeps, per category, the best boxes: overlapping boxes of clustered things
 (books) merge into one, other overlapping boxes go through non-maximum suppression, and at most
 `max_per_category` remain (the paper's code: 4). An image with none is rejected.
@@ -17,13 +19,14 @@ from typing import Any, ClassVar, TypeVar
 import numpy as np
 from pydantic import Field, create_model
 
+from spfactory.core import registry
 from spfactory.core.components import Resources, Stage, StageCheckError, Task
 from spfactory.core.recipe import Params
 from spfactory.core.registry import register
 from spfactory.core.sample import Reject, Sample
 from spfactory.photos.vocabulary import MERGE_OVERLAPPING, prompts_for
 from spfactory.vision import boxes
-from spfactory.vision.detectors import Detection, Detector, GroundingDinoDetector, Owlv2Detector, OwlViTDetector
+from spfactory.vision.detectors import Detection, Detector
 from spfactory.vision.devices import Device, check_device, uses_gpu
 from spfactory.vision.hub import check_model
 
@@ -119,13 +122,19 @@ def image_problem(image: Any, name: str) -> str | None:
 
 
 class DetectorStage(Stage):
-    """A stage that runs a detector backend over one image file of each sample (detect, verify)."""
+    """A stage that runs a detector over one image file of each sample (detect, verify): every
+    registered detector is a backend of it, with `model` defaulting to the detector's standard one."""
 
-    detector: ClassVar[type[Detector]]
+    backend_kind = "detector"
     image_file: ClassVar[str]
+
+    @classmethod
+    def params_for(cls, backend: type[Detector]) -> type[Params]:
+        return with_default_model(cls.Params, backend)
 
     def __init__(self, params, recipe):
         super().__init__(params, recipe)
+        self.detector: type[Detector] = registry.lookup("detector", self.backend)
         self.resources = Resources(gpus=1 if uses_gpu(params.device) else 0, batch_size=params.batch_size, model=True)
         self._detector: Detector | None = None
 
@@ -168,9 +177,13 @@ class DetectorStage(Stage):
         raise NotImplementedError
 
 
-class ModelDetect(DetectorStage):
+@register("stage")
+class Detect(DetectorStage):
+    """Open-vocabulary detection of the recipe's categories in the photo."""
+
     name = "detect"
     image_file = "orig.jpg"
+    Params = DetectParams
 
     def judge(self, sample: Sample, detections: list[Detection]) -> Sample | Reject:
         kept = self.selected(detections, self.params.max_per_category)
@@ -179,33 +192,6 @@ class ModelDetect(DetectorStage):
             return Reject(sample.key, f"no detection of {categories} above score {self.params.score_threshold}")
         sample.meta.setdefault("objects", []).extend(d.as_object(self.name, self.params.model) for d in kept)
         return sample
-
-
-@register("stage")
-class DetectOwlv2(ModelDetect):
-    """Open-vocabulary detection with OWLv2 (transformers)."""
-
-    backend = "owlv2"
-    detector = Owlv2Detector
-    Params = with_default_model(DetectParams, Owlv2Detector)
-
-
-@register("stage")
-class DetectOwlViT(ModelDetect):
-    """Open-vocabulary detection with OWL-ViT (transformers; the paper's appendix compares it)."""
-
-    backend = "owlvit"
-    detector = OwlViTDetector
-    Params = with_default_model(DetectParams, OwlViTDetector)
-
-
-@register("stage")
-class DetectGroundingDino(ModelDetect):
-    """Open-vocabulary detection with Grounding DINO (transformers), prompted "a. b. c."."""
-
-    backend = "grounding-dino"
-    detector = GroundingDinoDetector
-    Params = with_default_model(DetectParams, GroundingDinoDetector)
 
 
 class CocoDetectParams(MergeParams):

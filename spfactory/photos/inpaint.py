@@ -13,7 +13,8 @@ traces are not a give-away of where the target is, and they are of other categor
 removed object of the queried category is missing from the target. Images without such a pair
 and at least one object of another category give no multi-object sample.
 
-Backends: opencv (cv2.inpaint, no weights), lama (big-lama TorchScript), sd (diffusers) and
+Backends: every registered inpainter (spfactory.vision.inpainters: opencv, cv2.inpaint with no
+weights; lama, big-lama TorchScript; sd, diffusers), with its parameters before the stage's, and
 mixture (per sample, one of several configured backends, by weight, drawn from the sample key
 and the recipe seed). Whatever the backend, the output is composited: pixels outside the hole
 are the original's, bit for bit. Stable Diffusion's noise is seeded from the task seed and the
@@ -39,7 +40,7 @@ from spfactory.core.masks import decode_rle
 from spfactory.core.recipe import Params
 from spfactory.core.registry import register, tag
 from spfactory.core.sample import Reject, Sample, hashed_key
-from spfactory.vision.inpainters import Failed, Inpainter, LamaParams, OpenCVParams, SDParams
+from spfactory.vision.inpainters import Failed, Inpainter
 
 
 class FanOutParams(Params):
@@ -50,18 +51,6 @@ class FanOutParams(Params):
         description="probability that an image also gives a sample with a same-category pair plus 1-2 "
         "distractors removed; null: single objects only",
     )
-
-
-class OpenCVInpaintParams(FanOutParams, OpenCVParams):
-    pass
-
-
-class LamaInpaintParams(FanOutParams, LamaParams):
-    pass
-
-
-class SDInpaintParams(FanOutParams, SDParams):
-    pass
 
 
 def _choice(inpainter: type[Inpainter]) -> type[Params]:
@@ -120,10 +109,18 @@ class Removal:
     distractors: tuple[int, ...] = ()
 
 
+@register("stage")
 class Inpaint(Stage):
     """Removes each object (and optionally groups of objects) from the image, one sample each."""
 
     name = "inpaint"
+    backend_kind = "inpainter"
+    Params = FanOutParams
+
+    @classmethod
+    def params_for(cls, backend: type[Inpainter]) -> type[Params]:
+        # the inpainter's parameters first: the order recipes' provenance has always listed them in
+        return create_model(cls.Params.__name__, __base__=(cls.Params, backend.Params))
 
     def __init__(self, params, recipe):
         super().__init__(params, recipe)
@@ -264,35 +261,12 @@ def _object_mask(obj: dict, shape: tuple[int, int]) -> tuple[np.ndarray | None, 
 
 
 @register("stage")
-class OpenCVInpaint(Inpaint):
-    """Inpaint with OpenCV (Telea or Navier-Stokes): no weights, fast, smooth fills."""
-
-    backend = "opencv"
-    Params = OpenCVInpaintParams
-
-
-@register("stage")
-class LamaInpaint(Inpaint):
-    """Inpaint with LaMa big-lama (TorchScript file): the paper's main inpainter."""
-
-    backend = "lama"
-    Params = LamaInpaintParams
-
-
-@register("stage")
-class SDInpaint(Inpaint):
-    """Inpaint with a Stable Diffusion inpainting pipeline (diffusers), seeded per sample."""
-
-    backend = "sd"
-    Params = SDInpaintParams
-
-
-@register("stage")
 class MixtureInpaint(Inpaint):
     """Per sample, one of several backends, picked by weight from the sample key and the recipe seed
     (the paper: lama 0.6, sd 0.4); the one used is in meta["extra"]["inpaint_backend"]."""
 
     backend = "mixture"
+    backend_kind = None  # a backend of its own, not one inpainter
     Params = RegisteredChoices()
 
     def __init__(self, params, recipe):

@@ -1,11 +1,12 @@
 """`segment`: a mask for every detected object, which becomes the Semantic Placement target.
 
-Backends: `sam` (spfactory.vision.segmenters: Segment Anything, prompted with each box's centre
-point and optionally the box) and `coco` (no weights: the source's ground-truth masks). Then, as
-in the paper's code, each mask is dilated (15x15) so inpainting also covers the object's edge,
-and objects whose mask covers more than 10% of the image are dropped; an image with no object
-left is rejected. (The paper's final 8% limit
-per sample is the `object_area` stage.)
+Backends: every registered segmenter (spfactory.vision.segmenters: `sam`, Segment Anything,
+prompted with each box's centre point and optionally the box) and `coco` (no weights: the
+source's ground-truth masks; its own stage class, since it matches annotations to boxes rather
+than reading the image). Then, as in the paper's code, each mask is dilated (15x15) so
+inpainting also covers the object's edge, and objects whose mask covers more than 10% of the
+image are dropped; an image with no object left is rejected. (The paper's final 8% limit per
+sample is the `object_area` stage.)
 
 The paper's code took SAM's best-scored mask only for some categories (books, laptops, ...) and
 the first mask for the rest; here every category gets the best-scored one, as its text says."""
@@ -13,11 +14,11 @@ the first mask for the rest; here every category gets the best-scored one, as it
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Literal
 
 import numpy as np
 from pydantic import Field
 
+from spfactory.core import registry
 from spfactory.core.components import Resources, Stage, Task
 from spfactory.core.masks import decode_rle, encode_rle
 from spfactory.core.recipe import Params
@@ -25,9 +26,9 @@ from spfactory.core.registry import register
 from spfactory.core.sample import Reject, Sample
 from spfactory.photos.detect import GROUND_TRUTH_MODEL, image_problem
 from spfactory.vision import boxes
-from spfactory.vision.devices import Device, check_device, uses_gpu
+from spfactory.vision.devices import check_device, uses_gpu
 from spfactory.vision.hub import check_model
-from spfactory.vision.segmenters import SamSegmenter
+from spfactory.vision.segmenters import Segmenter
 
 # A mask (HxW bool, the image's size), or the reason an object has none.
 MaskOrReason = np.ndarray | str
@@ -101,35 +102,27 @@ def objects_problem(sample: Sample) -> str | None:
     return None
 
 
-class SamParams(MaskParams):
-    model: str = Field("facebook/sam-vit-huge", description="a folder written by save_pretrained, or a hub id")
-    prompt: Literal["point", "point+box"] = Field(
-        "point", description="prompt SAM with the box centre (the paper) or the centre and the box"
-    )
-    batch_size: int = Field(4, ge=1, description="images per forward pass of the image encoder")
-    device: Device = Field("auto", description="auto (CUDA when available), cpu or cuda")
-
-
 @register("stage")
-class SegmentSam(Stage):
-    """Masks from Segment Anything (transformers), prompted with each box's centre point."""
+class Segment(Stage):
+    """A mask for each detected object from a segmenter backend, prompted with the object's box."""
 
     name = "segment"
-    backend = "sam"
-    Params = SamParams
+    backend_kind = "segmenter"
+    Params = MaskParams
 
     def __init__(self, params, recipe):
         super().__init__(params, recipe)
+        self.segmenter: type[Segmenter] = registry.lookup("segmenter", self.backend)
         self.resources = Resources(gpus=1 if uses_gpu(params.device) else 0, batch_size=params.batch_size, model=True)
-        self._segmenter: SamSegmenter | None = None
+        self._segmenter: Segmenter | None = None
 
     def check(self) -> None:
         what = f"stage {self.name} (backend {self.backend})"
         check_device(self.params.device, what)
-        check_model(self.params.model, SamSegmenter.model_types, what)
+        check_model(self.params.model, self.segmenter.model_types, what)
 
     def setup(self) -> None:
-        self._segmenter = SamSegmenter(self.params.model, self.params.device)
+        self._segmenter = self.segmenter(self.params)
 
     def provenance(self) -> dict:
         return {**super().provenance(), "model": self.params.model}
@@ -145,8 +138,7 @@ class SegmentSam(Stage):
         if ready:
             images = [s.files["orig.jpg"] for s in ready]
             object_boxes = [[o["bbox"] for o in s.meta["objects"]] for s in ready]
-            masks = self._segmenter.segment(images, object_boxes, self.params.prompt == "point+box")
-            for sample, sample_masks in zip(ready, masks):
+            for sample, sample_masks in zip(ready, self._segmenter.segment(images, object_boxes)):
                 yield finish(sample, list(sample_masks), self.params)
 
 

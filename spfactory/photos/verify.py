@@ -2,10 +2,10 @@
 object is still there: its category detected again, overlapping the removed box with IoU >=
 `iou_threshold`.
 
-Backends: `owlv2`, `owlvit`, `grounding-dino`, the detectors of the detect stage with the same
-parameters (a recipe may verify with another detector than it detected with). Unlike detect,
-verify keeps every box above the score, not only the best few per category: a re-detection
-ranked fifth still means the object was not removed.
+Backends: every registered detector, as for the detect stage, with the same parameters (a
+recipe may verify with another detector than it detected with). Unlike detect, verify keeps
+every box above the score, not only the best few per category: a re-detection ranked fifth
+still means the object was not removed.
 
 The paper's code rejected at IoU > 0.9, computed with a faulty IoU (its intersection's left
 edge was box1's, twice, which overstates overlaps); with the standard IoU 0.9 would pass
@@ -19,9 +19,9 @@ from pydantic import Field
 
 from spfactory.core.registry import register
 from spfactory.core.sample import Reject, Sample
-from spfactory.photos.detect import DetectorStage, ModelParams, with_default_model
+from spfactory.photos.detect import DetectorStage, ModelParams
 from spfactory.vision import boxes
-from spfactory.vision.detectors import Detection, GroundingDinoDetector, Owlv2Detector, OwlViTDetector
+from spfactory.vision.detectors import Detection
 
 
 class VerifyParams(ModelParams):
@@ -41,9 +41,13 @@ def verification(obj: dict, detections: list[Detection], model: str, iou_thresho
     return {"model": model, "iou_threshold": iou_threshold, "max_iou": max_iou, "score": score}
 
 
-class ModelVerify(DetectorStage):
+@register("stage")
+class Verify(DetectorStage):
+    """Re-detection on the inpainted image: rejects samples whose removed object is found again."""
+
     name = "verify"
     image_file = "jpg"
+    Params = VerifyParams
 
     def judge(self, sample: Sample, detections: list[Detection]) -> Sample | Reject:
         objects = sample.meta.get("objects") or []
@@ -64,30 +68,3 @@ class ModelVerify(DetectorStage):
             ]
             return Reject(sample.key, "; ".join(reasons), {"verification": [o["verification"] for o in objects]})
         return sample
-
-
-@register("stage")
-class VerifyOwlv2(ModelVerify):
-    """Re-detection with OWLv2 on the inpainted image."""
-
-    backend = "owlv2"
-    detector = Owlv2Detector
-    Params = with_default_model(VerifyParams, Owlv2Detector)
-
-
-@register("stage")
-class VerifyOwlViT(ModelVerify):
-    """Re-detection with OWL-ViT on the inpainted image."""
-
-    backend = "owlvit"
-    detector = OwlViTDetector
-    Params = with_default_model(VerifyParams, OwlViTDetector)
-
-
-@register("stage")
-class VerifyGroundingDino(ModelVerify):
-    """Re-detection with Grounding DINO on the inpainted image."""
-
-    backend = "grounding-dino"
-    detector = GroundingDinoDetector
-    Params = with_default_model(VerifyParams, GroundingDinoDetector)

@@ -1,8 +1,10 @@
 """Open-vocabulary detectors: images and text prompts in, each image's boxes above a score out.
 
 Backends (registered as `detector`s by their recipe name): `owlv2`, `owlvit` and `grounding-dino`,
-from transformers. The `detect` and `verify` stages and the eval method `prior_detector` run
-them; which boxes to keep (merging, suppression, limits) is the caller's choice."""
+from transformers. Every registered detector is a backend of the `detect` and `verify` stages
+and of the eval method `prior_detector`, with no other change: a new one is a `Detector`
+subclass here (its docstring describes it in the recipe schema). Which boxes to keep (merging,
+suppression, limits) is the caller's choice."""
 
 from __future__ import annotations
 
@@ -171,6 +173,8 @@ class OwlDetector(Detector):
 
 @register("detector")
 class Owlv2Detector(OwlDetector):
+    """OWLv2 (transformers)."""
+
     name = "owlv2"
     model_types = ("owlv2",)
     default_model = "google/owlv2-base-patch16-ensemble"
@@ -189,6 +193,8 @@ class Owlv2Detector(OwlDetector):
 
 @register("detector")
 class OwlViTDetector(OwlDetector):
+    """OWL-ViT (transformers; the paper's appendix compares it)."""
+
     name = "owlvit"
     model_types = ("owlvit",)
     default_model = "google/owlvit-base-patch32"
@@ -207,8 +213,10 @@ class OwlViTDetector(OwlDetector):
 
 @register("detector")
 class GroundingDinoDetector(Detector):
-    """Grounding DINO: queries scored against the tokens of one text, "a. b. c."; a prompt's score
-    is its best token's. Boxes are normalised to each image (padding in a batch is masked)."""
+    """Grounding DINO (transformers), prompted "a. b. c.".
+
+    Queries are scored against the tokens of that one text; a prompt's score is its best token's.
+    Boxes are normalised to each image (padding in a batch is masked)."""
 
     name = "grounding-dino"
     model_types = ("grounding-dino",)

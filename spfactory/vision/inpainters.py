@@ -1,5 +1,8 @@
 """Inpainters, the models behind the `inpaint` stage: OpenCV (no weights), LaMa (TorchScript) and
-Stable Diffusion, registered as `inpainter`s by their recipe name (opencv, lama, sd).
+Stable Diffusion, registered as `inpainter`s by their recipe name (opencv, lama, sd). Every
+registered inpainter is a backend of the `inpaint` stage and a choice of its mixture, with no
+other change: a new one is an `Inpainter` subclass here (its docstring describes it in the
+recipe schema).
 
 Each backend fills holes in one image: `inpaint(image, masks, seeds)` takes an RGB uint8 HxWx3
 image and boolean HxW hole masks and returns, per mask, the filled image (the model's raw
@@ -96,6 +99,8 @@ class Inpainter:
 
 @register("inpainter")
 class OpenCVInpainter(Inpainter):
+    """OpenCV (Telea or Navier-Stokes): no weights, fast, smooth fills."""
+
     name = "opencv"
     Params = OpenCVParams
     loads_model = False
@@ -110,7 +115,9 @@ class OpenCVInpainter(Inpainter):
 
 @register("inpainter")
 class LamaInpainter(Inpainter):
-    """big-lama.pt: forward(image Bx3xHxW in [0, 1], mask Bx1xHxW with 1 = hole) -> Bx3xHxW in [0, 1]."""
+    """LaMa big-lama (a TorchScript file): the paper's main inpainter.
+
+    big-lama.pt: forward(image Bx3xHxW in [0, 1], mask Bx1xHxW with 1 = hole) -> Bx3xHxW in [0, 1]."""
 
     name = "lama"
     Params = LamaParams
@@ -148,8 +155,10 @@ class LamaInpainter(Inpainter):
 
 @register("inpainter")
 class SDInpainter(Inpainter):
-    """A diffusers inpainting pipeline (Stable Diffusion 1.x/2.x inpainting, or whatever
-    AutoPipelineForInpainting makes of the folder). Each mask gets its own seeded noise."""
+    """A Stable Diffusion inpainting pipeline (diffusers), seeded per sample.
+
+    Stable Diffusion 1.x/2.x inpainting, or whatever AutoPipelineForInpainting makes of the folder;
+    each mask gets its own seeded noise."""
 
     name = "sd"
     Params = SDParams

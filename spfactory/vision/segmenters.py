@@ -2,19 +2,47 @@
 
 Backends (registered as `segmenter`s by their recipe name): `sam`, Segment Anything from
 transformers, prompted with each box's centre point and optionally the box; of its 3 masks the
-one with the best predicted IoU is kept."""
+one with the best predicted IoU is kept. Every registered segmenter is a backend of the
+`segment` stage, with its `Params` after the stage's own: a new one is a `Segmenter` subclass
+here (its docstring describes it in the recipe schema)."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import numpy as np
+from pydantic import Field
 
+from spfactory.core.recipe import Params
 from spfactory.core.registry import register
 from spfactory.vision import boxes
 from spfactory.vision.devices import Device
 from spfactory.vision.hub import load_model, load_pretrained
+
+
+class Segmenter:
+    """A loaded segmenter: images and each image's object boxes in, one mask per box out."""
+
+    name: ClassVar[str]  # the recipe's backend name
+    model_types: ClassVar[tuple[str, ...]]  # the config.json model_type values it loads
+    Params: ClassVar[type[Params]]  # with at least `model`, `device` and `batch_size` (images per call)
+
+    def __init__(self, params: Params):
+        self.params = params
+
+    def segment(self, images: list[np.ndarray], object_boxes: list[list[boxes.Box]]) -> list[np.ndarray]:
+        """Each image's masks, (objects, height, width) bool at the image's own size."""
+        raise NotImplementedError
+
+
+class SamParams(Params):
+    model: str = Field("facebook/sam-vit-huge", description="a folder written by save_pretrained, or a hub id")
+    prompt: Literal["point", "point+box"] = Field(
+        "point", description="prompt SAM with the box centre (the paper) or the centre and the box"
+    )
+    batch_size: int = Field(4, ge=1, description="images per forward pass of the image encoder")
+    device: Device = Field("auto", description="auto (CUDA when available), cpu or cuda")
 
 
 def sam_prompts(
@@ -46,25 +74,27 @@ def best_masks(pred_masks: Any, iou_scores: Any) -> Any:
 
 
 @register("segmenter")
-class SamSegmenter:
-    """A loaded SAM: the image encoder runs once per batch, the mask decoder once per image."""
+class SamSegmenter(Segmenter):
+    """Segment Anything (transformers), prompted with each box's centre point.
 
-    name: ClassVar[str] = "sam"
-    model_types: ClassVar[tuple[str, ...]] = ("sam",)  # the config.json model_type values it loads
+    The image encoder runs once per batch, the mask decoder once per image."""
 
-    def __init__(self, model: str, device: Device):
+    name = "sam"
+    model_types = ("sam",)
+    Params = SamParams
+
+    def __init__(self, params: SamParams):
         from transformers import SamModel
         from transformers.models.sam.image_processing_pil_sam import SamImageProcessorPil
 
-        self.net = load_model(SamModel, model, device)
-        self.processor = load_pretrained(SamImageProcessorPil, model)
+        super().__init__(params)
+        self.net = load_model(SamModel, params.model, params.device)
+        self.processor = load_pretrained(SamImageProcessorPil, params.model)
 
-    def segment(
-        self, images: list[np.ndarray], object_boxes: list[list[boxes.Box]], with_box: bool
-    ) -> list[np.ndarray]:
-        """Each image's masks, (objects, height, width) bool at the image's own size."""
+    def segment(self, images: list[np.ndarray], object_boxes: list[list[boxes.Box]]) -> list[np.ndarray]:
         import torch
 
+        with_box = self.params.prompt == "point+box"
         device = self.net.device
         encoded = self.processor(images=images, return_tensors="pt", input_data_format="channels_last")
         masks = []

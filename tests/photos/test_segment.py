@@ -16,7 +16,7 @@ from spfactory.core.recipe import validate_recipe
 from spfactory.core.run import run_recipe
 from spfactory.core.sample import Reject
 from spfactory.photos.segment import dilate, finish, ground_truth_mask
-from spfactory.vision.segmenters import SamSegmenter, best_masks, sam_prompts
+from spfactory.vision.segmenters import SamParams, SamSegmenter, best_masks, sam_prompts
 from tests.photos.tiny_models import build_owlv2, build_sam, recipe_stages, source_sample
 
 TASK = Task("train-000000", "train", [])
@@ -52,7 +52,7 @@ def test_prompts_are_box_centres_in_the_resized_image(sam):
     assert prompts["input_labels"].tolist() == [[[1], [1]]]
     assert "input_boxes" not in sam_prompts([(0, 0, 30, 20)], (40, 60), (43, 64), with_box=False)
     # the same numbers as SamProcessor's own scaling of prompts
-    processor = SamProcessor(image_processor=SamSegmenter(str(sam), "cpu").processor)
+    processor = SamProcessor(image_processor=SamSegmenter(SamParams(model=str(sam), device="cpu")).processor)
     theirs = processor(images=[np.zeros((40, 60, 3), np.uint8)], input_points=[[[15, 10]]], return_tensors="pt")
     np.testing.assert_allclose(theirs["input_points"][0, 0, 0], [16, 10.75])
     assert theirs["reshaped_input_sizes"].tolist() == [[43, 64]]
@@ -62,7 +62,7 @@ def test_low_resolution_masks_come_back_at_the_image_size(sam):
     # The model's 32x32 masks span the padded 64x64 input; the 60x40 image fills its top 64x43.
     # Logits positive above row 16 (of 32) cover y < 32 of the input: y < 32 * 40 / 43 = 29.8 of
     # the image (without cutting the padding off first, it would be y < 20).
-    segmenter = SamSegmenter(str(sam), "cpu")
+    segmenter = SamSegmenter(SamParams(model=str(sam), device="cpu"))
     low = torch.full((1, 32, 32), -5.0)
     low[:, :16] = 5.0
     [mask] = segmenter.to_image_size(low, original=(40, 60), resized=(43, 64))
@@ -71,12 +71,11 @@ def test_low_resolution_masks_come_back_at_the_image_size(sam):
 
 
 def test_sam_forward_pass_gives_one_image_sized_mask_per_object(sam):
-    segmenter = SamSegmenter(str(sam), "cpu")
     rng = np.random.default_rng(0)
     images = [rng.integers(0, 256, (40, 60, 3), dtype=np.uint8), rng.integers(0, 256, (64, 32, 3), dtype=np.uint8)]
     boxes = [[(0, 0, 30, 20), (30, 20, 60, 40)], [(4, 4, 20, 30)]]
-    for with_box in (False, True):
-        masks = segmenter.segment(images, boxes, with_box)
+    for prompt in ("point", "point+box"):
+        masks = SamSegmenter(SamParams(model=str(sam), device="cpu", prompt=prompt)).segment(images, boxes)
         assert [m.shape for m in masks] == [(2, 40, 60), (1, 64, 32)]
         assert all(m.dtype == bool for m in masks)
 
