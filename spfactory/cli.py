@@ -142,6 +142,36 @@ _dataset_command(
 )
 
 
+@command(app, os_error="cannot write the query output: {strerror}: {filename} (choose another --out)")
+def query(
+    recipe: RecipeArg,
+    out: Annotated[
+        Path,
+        typer.Option(
+            help="folder to write the parquet parts to (laion_parquet reads it as `path`)", show_default=False
+        ),
+    ],
+    set_: SetOption = None,
+    executor: ExecutorOption = None,
+    overwrite: OverwriteOption = False,
+) -> None:
+    """Run a laion_parquet recipe's query alone (caption queries and/or kNN) into parquet parts, each URL
+    once: url, caption, width, height, similarity, origin_file, origin_row. Build from them many times
+    with --set source.path=OUT --set source.knn=null (every row of a query's output is taken).
+
+    Re-running the same command resumes: finished tasks are kept."""
+    from spfactory.core.recipe import load_recipe
+    from spfactory.photos.query import run_query
+
+    overrides = [*(set_ or []), *([f"executor.kind={executor}"] if executor else [])]
+    summary = run_query(load_recipe(recipe, overrides), out, overwrite=overwrite)
+    typer.echo(
+        f"{summary['selected']} rows selected ({summary['duplicates']} duplicate URLs removed) from "
+        f"{summary['rows_scanned']} rows in {summary['pieces']} pieces: {out} ({len(summary['parts'])} parts); "
+        f"{summary['rejected']} rejected: {out / 'rejects.jsonl'}"
+    )
+
+
 @command(app)
 def validate(recipe: RecipeArg, set_: SetOption = None) -> None:
     """Check a recipe (dataset, train or eval) against its schema in schemas/ and print it with all

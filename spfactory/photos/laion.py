@@ -30,6 +30,7 @@ if TYPE_CHECKING:  # pyarrow takes a quarter of a second to import: only reading
 PAPER_QUERIES = ["living room", "bedroom", "kitchen"]  # what the paper retrieved from LAION
 _ROWS_PER_READ = 65536  # parquet rows (and embedding rows) held in memory at a time
 SIMILARITY = "similarity"  # the kNN cosine column of a query's output (read back as such)
+QUERY_SUMMARY = "query.json"  # in a finished `spfactory query` output: `path` then takes every row
 ROW_COLUMNS = ["url", "caption", "width", "height", SIMILARITY, "row"]  # what `LaionParquet.select` returns
 
 
@@ -114,13 +115,20 @@ class LaionParquet(UrlSource):
 
     def pieces(self) -> list[dict]:
         """The pieces to read, in file order: {"file", "row_groups": [first, stop), "first_row", "rows"
-        (to read), "captions" (match them, or only take kNN rows), "knn": [[row in file, cosine], ...]}."""
+        (to read), "take" (rows whose caption matches, "captions"; every row, "all"; only the kNN
+        rows, "knn"), "knn": [[row in file, cosine], ...]}."""
         p = self.params
         self.check_queries()
         files: dict[Path, dict] = {}  # one entry per file, however many of path / knn.metadata name it
         if p.path is not None:
+            selection = (Path(p.path) / QUERY_SUMMARY).is_file()
+            if selection and p.knn is not None:
+                raise RecipeError(
+                    f"source.path: {p.path} is the output of `spfactory query`, which holds the kNN rows already: "
+                    "set source.knn to null"
+                )
             for file in parquet_files(p.path):
-                files[file.resolve()] = {"file": str(file), "captions": True, "knn": []}
+                files[file.resolve()] = {"file": str(file), "take": "all" if selection else "captions", "knn": []}
         if p.knn is not None:
             metadata = [(file, _footer(file)) for file in parquet_files(p.knn.metadata_path())]
             chosen = knn_rows(p.knn, sum(footer.num_rows for _, footer in metadata))
@@ -128,7 +136,7 @@ class LaionParquet(UrlSource):
             offset = 0
             for file, footer in metadata:
                 mine = rows[(rows >= offset) & (rows < offset + footer.num_rows)]
-                entry = files.setdefault(file.resolve(), {"file": str(file), "captions": False, "knn": []})
+                entry = files.setdefault(file.resolve(), {"file": str(file), "take": "knn", "knn": []})
                 entry["knn"] = [[int(r - offset), chosen[int(r)]] for r in mine]
                 offset += footer.num_rows
         pieces, budget = [], p.limit
@@ -141,8 +149,8 @@ class LaionParquet(UrlSource):
                     budget -= piece["rows"]
                 lo, hi = piece["first_row"], piece["first_row"] + piece["rows"]
                 knn = [pair for pair in entry["knn"] if lo <= pair[0] < hi]
-                if entry["captions"] or knn:
-                    pieces.append({"file": entry["file"], **piece, "captions": entry["captions"], "knn": knn})
+                if entry["take"] != "knn" or knn:
+                    pieces.append({"file": entry["file"], **piece, "take": entry["take"], "knn": knn})
                 if budget == 0:
                     return pieces
         return pieces
@@ -150,7 +158,7 @@ class LaionParquet(UrlSource):
     def _check_columns(self, entry: dict, present: list[str]) -> None:
         p = self.params
         limits = [c for c, m in ((p.width_column, p.min_width), (p.height_column, p.min_height)) if m is not None]
-        captions = [p.caption_column] if entry["captions"] and p.queries else []
+        captions = [p.caption_column] if entry["take"] == "captions" and p.queries else []
         missing = [c for c in [p.url_column, *captions, *limits] if c not in present]
         if missing:
             raise RecipeError(
@@ -178,7 +186,7 @@ class LaionParquet(UrlSource):
         names = {p.url_column: "url", p.caption_column: "caption", p.width_column: "width", p.height_column: "height"}
         columns = [c for c in dict.fromkeys([*names, SIMILARITY]) if c in present]
         knn_rows_, knn_sims = (np.array(v) for v in zip(*piece["knn"])) if piece["knn"] else (np.zeros(0),) * 2
-        caption_filter = self._caption_filter() if piece["captions"] else None
+        caption_filter = self._caption_filter() if piece["take"] == "captions" else None
         limits = [(c, m) for c, m in ((p.width_column, p.min_width), (p.height_column, p.min_height)) if m is not None]
         kept, offset, left = [], piece["first_row"], piece["rows"]
         batches = parquet.iter_batches(_ROWS_PER_READ, row_groups=range(*piece["row_groups"]), columns=columns)
@@ -191,7 +199,7 @@ class LaionParquet(UrlSource):
             near[knn_rows_[lo:hi].astype(np.int64) - offset] = True
             similarity[knn_rows_[lo:hi].astype(np.int64) - offset] = knn_sims[lo:hi]
             mask = pa.array(near)
-            if piece["captions"]:
+            if piece["take"] != "knn":
                 mask = pc.or_(mask, caption_filter(batch) if caption_filter else pa.array(np.ones(len(batch), bool)))
             mask = pc.and_(mask, pc.is_valid(batch.column(p.url_column)))
             for column, minimum in limits:

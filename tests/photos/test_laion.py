@@ -35,12 +35,13 @@ def write_parts(folder, rows, names=("url", "caption", "width", "height"), parts
     return str(folder)
 
 
-def recipe_with(**params):
+def recipe_with(executor: dict | None = None, **params):
     return validate_recipe(
         {
             "name": "t",
             "output": "unused",
             "categories": ["vase"],
+            "executor": executor or {},
             "source": {"kind": "laion_parquet", **params},
             "stages": [{"stage": "download"}],
         }
