@@ -2,7 +2,8 @@
 
 Writes bench/results.json and prints it. Goals: shard write+read >= 0.9 of raw webdataset;
 render-sim >= 0.8 of a bare SAPIEN loop; download >= 1.0x img2dataset's images/s; peak memory
-flat when the input grows 10x; build throughput per stage (where the time goes); the training
+flat when the input grows 10x (the LAION query's driver too); the query's selection >= 0.5x single-threaded
+DuckDB's rows/s and 2 workers >= 1.6x 1; build throughput per stage (where the time goes); the training
 data path >= 2x what a step consumes, and a training step >= 0.9 of a bare PyTorch loop; `spfactory --help` and
 `spfactory validate` start in <= 2x the time and memory of importing typer, pydantic, yaml and numpy."""
 
@@ -19,6 +20,7 @@ import build_bench  # noqa: E402
 import download_bench  # noqa: E402
 import embodied_bench  # noqa: E402
 import memory_bench  # noqa: E402
+import query_bench  # noqa: E402
 import shards_bench  # noqa: E402
 import sim_bench  # noqa: E402
 import startup_bench  # noqa: E402
@@ -32,6 +34,7 @@ def main() -> None:
         ("shards", shards_bench.run),
         ("render_sim", sim_bench.run),
         ("download", download_bench.run),
+        ("query", query_bench.run),
         ("build", build_bench.run),
         ("memory", memory_bench.run),
         ("train", train_bench.run),

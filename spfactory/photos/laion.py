@@ -225,15 +225,20 @@ class LaionParquet(UrlSource):
         selected = pa.concat_tables(kept, promote_options="permissive") if kept else _empty_rows()
         return first_of_each_url(selected.select(ROW_COLUMNS))
 
-    def _caption_filter(self):
+    def caption_pattern(self) -> str | None:
+        """The RE2 expression (matched in any case) a caption must match; None: every caption."""
         p = self.params
         if not p.queries:
             return None
         if p.match == "words":
             words = [r"\s+".join(re.escape(word) for word in query.split()) for query in p.queries]
-            pattern = r"\b(?:" + "|".join(words) + r")\b"
-        else:
-            pattern = "|".join(f"(?:{query})" for query in p.queries)
+            return r"\b(?:" + "|".join(words) + r")\b"
+        return "|".join(f"(?:{query})" for query in p.queries)
+
+    def _caption_filter(self):
+        p, pattern = self.params, self.caption_pattern()
+        if pattern is None:
+            return None
         import pyarrow as pa
         import pyarrow.compute as pc
 
