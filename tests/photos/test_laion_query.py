@@ -153,3 +153,19 @@ def test_query_command(tmp_path):
         app, ["query", str(recipe), "--out", str(tmp_path / "urls"), "--set", "source.path=nope"]
     )
     assert result.exit_code == 2 and "no parquet file at nope" in result.output
+
+
+@pytest.mark.slow
+def test_ray_writes_what_the_local_executor_writes(tmp_path):
+    import ray
+
+    path = write_parts(tmp_path / "meta", many_rows(), parts=3, row_group_size=10)
+    local = recipe_with(path=path, items_per_task=20)
+    run_query(local, tmp_path / "local", progress=False)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    try:
+        on_ray = recipe_with(path=path, items_per_task=20, executor={"kind": "ray", "workers": 2})
+        run_query(on_ray, tmp_path / "ray", progress=False)
+    finally:
+        ray.shutdown()
+    assert read_output(tmp_path / "ray") == read_output(tmp_path / "local")
