@@ -34,8 +34,16 @@ try:
     app(sys.argv[1:], prog_name="spfactory")
 except SystemExit as end:
     code = end.code or 0
-print(json.dumps({{"code": code, "heavy": sorted({{m.split(".")[0] for m in sys.modules}} & set({HEAVY!r}))}}))
+heavy = sorted({{m.split(".")[0] for m in sys.modules}} & set({HEAVY!r}))
+print(json.dumps({{"code": code, "heavy": heavy, "modules": sorted(sys.modules)}}))
 """
+
+
+def probe(args: list[str]) -> dict:
+    done = subprocess.run([sys.executable, "-c", PROBE, *args], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    result = json.loads(done.stdout.splitlines()[-1])
+    assert result["code"] == 0, done.stderr
+    return result
 
 
 @pytest.mark.parametrize(
@@ -49,10 +57,14 @@ print(json.dumps({{"code": code, "heavy": sorted({{m.split(".")[0] for m in sys.
     ],
 )
 def test_help_and_validate_import_no_heavy_module(args):
-    done = subprocess.run([sys.executable, "-c", PROBE, *args], cwd=ROOT, capture_output=True, text=True, timeout=120)
-    result = json.loads(done.stdout.splitlines()[-1])
-    assert result["code"] == 0, done.stderr
-    assert result["heavy"] == [], f"spfactory {' '.join(args)} imported {result['heavy']}"
+    heavy = probe(args)["heavy"]
+    assert heavy == [], f"spfactory {' '.join(args)} imported {heavy}"
+
+
+def test_validating_a_dataset_recipe_imports_only_the_kinds_it_uses():
+    modules = probe(["validate", "recipes/sim-demo.yaml"])["modules"]
+    assert "spfactory.sim.scenes.sources" in modules and "spfactory.photos.detect" in modules  # sources, stages
+    assert not [m for m in modules if m.startswith(("spfactory.eval", "spfactory.embodied", "PIL"))]
 
 
 def write_recipe(path: Path, **changes) -> str:

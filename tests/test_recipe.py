@@ -189,3 +189,21 @@ def test_shapes_that_are_not_mappings_get_a_message_not_a_traceback(tmp_path, ch
 def test_a_set_value_that_is_not_yaml(tmp_path):
     with pytest.raises(RecipeError, match=r"--set name: the value '\[' is not valid YAML"):
         load_recipe(write(tmp_path, SYNTHETIC_RECIPE), ["name=["])
+
+
+def test_every_component_module_is_listed_for_each_kind_it_registers():
+    """A module missing from a kind's entry point group would register that kind only if some other
+    import happened to load it first."""
+    from importlib.metadata import entry_points
+
+    from spfactory.core import registry
+
+    listed = {
+        (entry.value, group.removeprefix("spfactory."))
+        for group in map("spfactory.{}".format, registry.KINDS)
+        for entry in entry_points(group=group)
+    }
+    for kind in registry.KINDS:
+        registry.load_components(kind)
+    registered = {(cls.__module__, kind) for kind, known in registry._registry.items() for cls in known.values()}
+    assert {(m, k) for m, k in registered if m.startswith("spfactory.")} == listed

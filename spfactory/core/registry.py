@@ -4,15 +4,18 @@ Kinds: `source` and `stage` (the pipeline), `detector`, `segmenter` and `inpaint
 backends), `method` and `metric` (evaluation), `predictor` (embodied placement). A component is
 a class with a `name` (and for some kinds a `backend`) that registers itself with
 `@register(kind)` when its module is imported. A stage with a `backend_kind` (detect: "detector")
-has every registered component of that kind as a backend: one stage class, one entry per backend. Built-in modules are found through the
-`spfactory.components` entry point group in pyproject.toml, so the core never imports the layers
-above it, and other packages can add their own components the same way. Component modules keep
-their heavy imports (torch, models, the simulator) inside the functions that use them, so
-listing and validating components stays fast."""
+has every registered component of that kind as a backend: one stage class, one entry per backend.
+
+Modules are found through entry points, so the core never imports the layers above it and other
+packages can add their own components the same way: group `spfactory.<kind>` lists the modules
+that register that kind, imported when the kind is first asked for (validating a dataset recipe
+imports no eval or embodied module); group `spfactory.components` lists modules of any kind,
+imported with the first kind. Component modules keep their heavy imports (torch, models, the
+simulator) inside the functions that use them, so listing and validating components stays fast."""
 
 from __future__ import annotations
 
-from importlib.metadata import entry_points
+from importlib.metadata import EntryPoints, entry_points
 from typing import TypeVar
 
 from spfactory.core.errors import UserError
@@ -20,8 +23,11 @@ from spfactory.core.errors import UserError
 T = TypeVar("T", bound=type)
 
 KINDS = ("source", "stage", "detector", "segmenter", "inpainter", "method", "metric", "predictor")
+ANY_KIND_GROUP = "spfactory.components"
 _registry: dict[str, dict[str, type]] = {kind: {} for kind in KINDS}
-_loaded = False
+_loaded = False  # the installed entry points are read and ANY_KIND_GROUP imported (False again: read them anew)
+_loaded_kinds: set[str] = set()  # whose own groups are imported
+_entry_points = EntryPoints()
 
 
 class UnknownComponent(UserError, LookupError):
@@ -54,18 +60,24 @@ def register(kind: str):
     return decorator
 
 
-def load_components() -> None:
-    """Import every module listed under the `spfactory.components` entry point group."""
-    global _loaded
+def load_components(kind: str) -> None:
+    """Import the modules that register `kind`s (see the module docstring), once."""
+    global _loaded, _entry_points
     if not _loaded:
-        for entry in entry_points(group="spfactory.components"):
+        _entry_points = entry_points()  # one scan of the installed packages for every group
+        _loaded_kinds.clear()
+        for entry in _entry_points.select(group=ANY_KIND_GROUP):
             entry.load()
         _loaded = True
+    if kind not in _loaded_kinds:
+        for entry in _entry_points.select(group=f"spfactory.{kind}"):
+            entry.load()
+        _loaded_kinds.add(kind)
 
 
 def components(kind: str) -> dict[str, type]:
     """Every `kind` by its tag (name, or name:backend); a stage with a `backend_kind` once per backend."""
-    load_components()
+    load_components(kind)
     found: dict[str, type] = {}
     for registered, cls in _registry[kind].items():
         backend_kind = getattr(cls, "backend_kind", None)

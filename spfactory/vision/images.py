@@ -9,16 +9,20 @@ from __future__ import annotations
 import io
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from PIL import Image
 from pydantic import Field
 
 from spfactory.core.masks import decode_rle, encode_rle
 from spfactory.core.recipe import Params
 from spfactory.core.sample import Sample
 
+if TYPE_CHECKING:
+    from PIL import Image
+
 DEFAULT_MAX_PIXELS = 64_000_000
+PILLOW_MAX_PIXELS = 89_478_485  # PIL.Image.MAX_IMAGE_PIXELS, its bomb limit (PIL is imported where images are decoded)
 _SIXTEEN_BIT_MODES = ("I;16", "I;16L", "I;16B", "I;16N", "I")
 _ALPHA_MODES = ("RGBA", "RGBa", "LA", "La", "PA")
 
@@ -37,7 +41,7 @@ class ImageParams(Params):
     max_pixels: int = Field(
         DEFAULT_MAX_PIXELS,
         ge=1,
-        le=Image.MAX_IMAGE_PIXELS,
+        le=PILLOW_MAX_PIXELS,
         description="refuse images with more pixels than this before decoding them (decompression bombs)",
     )
     max_side: int | None = Field(
@@ -55,6 +59,8 @@ class DecodedImage:
 
 def decode_image(data: bytes, params: ImageParams | None = None) -> DecodedImage:
     """Decode `data` into an RGB uint8 array, or raise `ImageError` saying why not."""
+    from PIL import Image
+
     params = params or ImageParams()
     if not data:
         raise ImageError("empty file (0 bytes)")

@@ -48,7 +48,8 @@ class Grey(Inpainter):
 @pytest.fixture
 def register():
     """`registry.register` for this test only: the registry and the models built from it start afresh."""
-    registry.load_components()
+    for kind in registry.KINDS:
+        registry.load_components(kind)
     saved = {kind: dict(known) for kind, known in registry._registry.items()}
     caches = (recipe_module.recipe_model, recipe_module._tags, inpaint.mixture_params)
     for cache in caches:

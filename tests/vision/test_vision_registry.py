@@ -54,3 +54,11 @@ def test_vision_imports_nothing_from_the_layers_above_it():
             if isinstance(node, ast.ImportFrom | ast.Import):
                 names = [node.module or ""] if isinstance(node, ast.ImportFrom) else [a.name for a in node.names]
                 assert not [n for n in names if n.startswith(above)], f"{path.name} imports {names}"
+
+
+def test_the_pixel_limit_is_pillows():
+    from PIL import Image
+
+    from spfactory.vision.images import PILLOW_MAX_PIXELS
+
+    assert PILLOW_MAX_PIXELS == Image.MAX_IMAGE_PIXELS
