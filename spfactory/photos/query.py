@@ -132,12 +132,16 @@ def _run_calls(config, function: Callable, calls: list[tuple[int, tuple]]) -> It
             ray.init(address=config.address, log_to_driver=False, configure_logging=False)
         remote = ray.remote(num_cpus=1, max_retries=config.task_attempts - 1)(function)
         todo, running = list(calls), {}
-        while todo or running:
-            while todo and len(running) < config.workers:
-                i, args = todo.pop(0)
-                running[remote.remote(*args)] = i
-            (ready,), _ = ray.wait(list(running), num_returns=1)
-            yield running.pop(ready), ray.get(ready)
+        try:
+            while todo or running:
+                while todo and len(running) < config.workers:
+                    i, args = todo.pop(0)
+                    running[remote.remote(*args)] = i
+                (ready,), _ = ray.wait(list(running), num_returns=1)
+                yield running.pop(ready), ray.get(ready)
+        finally:  # interrupted: leave no task computing on the cluster
+            for ref in running:
+                ray.cancel(ref)
     elif config.workers == 1 or len(calls) == 1:
         for i, args in calls:
             yield i, function(*args)
@@ -147,16 +151,18 @@ def _run_calls(config, function: Callable, calls: list[tuple[int, tuple]]) -> It
         from concurrent.futures.process import BrokenProcessPool
 
         context = multiprocessing.get_context("spawn")  # as the build's workers: no fork of loaded libraries
-        with ProcessPoolExecutor(min(config.workers, len(calls)), mp_context=context) as pool:
-            futures = {pool.submit(function, *args): i for i, args in calls}
-            try:
-                for future in as_completed(futures):
-                    yield futures[future], future.result()
-            except BrokenProcessPool:
-                raise QueryError(
-                    "a query worker process died (killed, or out of memory); run the same command again: "
-                    "the finished tasks are kept"
-                ) from None
+        pool = ProcessPoolExecutor(min(config.workers, len(calls)), mp_context=context)
+        futures = {pool.submit(function, *args): i for i, args in calls}
+        try:
+            for future in as_completed(futures):
+                yield futures[future], future.result()
+        except BrokenProcessPool:
+            raise QueryError(
+                "a query worker process died (killed, or out of memory); run the same command again: "
+                "the finished tasks are kept"
+            ) from None
+        finally:  # interrupted: the tasks not started are dropped, not run to the end
+            pool.shutdown(cancel_futures=True)
 
 
 @functools.cache
