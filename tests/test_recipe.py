@@ -207,3 +207,20 @@ def test_every_component_module_is_listed_for_each_kind_it_registers():
         registry.load_components(kind)
     registered = {(cls.__module__, kind) for kind, known in registry._registry.items() for cls in known.values()}
     assert {(m, k) for m, k in registered if m.startswith("spfactory.")} == listed
+
+
+def test_validating_builds_the_models_of_the_components_the_recipe_names_only():
+    from spfactory.core.recipe import named_tags, recipe_model
+
+    assert named_tags(SYNTHETIC_RECIPE) == {"synthetic", "draw_tabletop", "object_area"}
+    models = recipe_model(named_tags(SYNTHETIC_RECIPE)).model_json_schema()["$defs"]
+    assert sorted(models) == [
+        "DrawTabletopConfig",
+        "ExecutorConfig",
+        "ObjectAreaConfig",
+        "ShardsConfig",
+        "SyntheticSourceConfig",
+    ]
+    assert named_tags({"source": "synthetic", "stages": [{"stage": ["a"]}, {"stage": "inpaint", "backend": "sd"}]}) == {
+        "inpaint:sd"
+    }

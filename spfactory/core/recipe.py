@@ -53,11 +53,13 @@ class ExecutorConfig(Params):
     )
 
 
-def component_union(kinds: str | tuple[str, ...], key: str):
-    """A tagged union of the parameter models of every registered component of `kinds`, keyed by `key`."""
-    members = []
+def component_union(kinds: str | tuple[str, ...], key: str, only: frozenset[str] | None = None):
+    """A tagged union of the parameter models of every registered component of `kinds`, keyed by `key`;
+    with `only`, of those tags alone (when none of them is registered, of all: the errors list them)."""
     kinds = (kinds,) if isinstance(kinds, str) else kinds
-    for tag_name, cls in [item for kind in kinds for item in registry.components(kind).items()]:
+    registered = [item for kind in kinds for item in registry.components(kind).items()]
+    members = []
+    for tag_name, cls in [item for item in registered if only is None or item[0] in only] or registered:
         backend = registry.untag(tag_name)[1]
         fields: dict[str, Any] = {key: (Literal[cls.name], ...)}
         if backend:
@@ -85,7 +87,9 @@ def component_union(kinds: str | tuple[str, ...], key: str):
 
 
 @functools.cache
-def recipe_model() -> type[BaseModel]:
+def recipe_model(tags: frozenset[str] | None = None) -> type[BaseModel]:
+    """The dataset recipe model. With `tags`, its source and stage unions hold only those components:
+    validating a recipe builds the models of what it names, not of every registered component."""
     return create_model(
         "Recipe",
         __base__=Params,
@@ -97,8 +101,8 @@ def recipe_model() -> type[BaseModel]:
         shards=(ShardsConfig, ShardsConfig()),
         executor=(ExecutorConfig, ExecutorConfig()),
         categories=(list[str], Field(min_length=1, description="object categories to produce")),
-        source=(component_union("source", "kind"), Field(description="where items come from")),
-        stages=(list[component_union("stage", "stage")], Field(description="steps applied in order")),
+        source=(component_union("source", "kind", tags), Field(description="where items come from")),
+        stages=(list[component_union("stage", "stage", tags)], Field(description="steps applied in order")),
     )
 
 
@@ -180,7 +184,18 @@ def load_recipe(path: str | Path, overrides: tuple[str, ...] | list[str] = ()):
 
 
 def validate_recipe(raw: dict, origin: str = "<recipe>"):
-    return validate_model(recipe_model(), raw, origin)
+    return validate_model(recipe_model(named_tags(raw)), raw, origin)
+
+
+def named_tags(raw: dict) -> frozenset[str]:
+    """The components a raw recipe names: its source's and its stages' tags (name or name:backend)."""
+    stages = raw.get("stages") if isinstance(raw.get("stages"), list) else []
+    entries = [(raw.get("source"), "kind")] + [(stage, "stage") for stage in stages]
+    return frozenset(
+        registry.tag(entry[key], entry.get("backend"))
+        for entry, key in entries
+        if isinstance(entry, dict) and isinstance(entry.get(key), str) and isinstance(entry.get("backend"), str | None)
+    )
 
 
 def validate_model(model: type[M], raw: dict, origin: str, tags: frozenset[str] = frozenset()) -> M:
