@@ -31,7 +31,6 @@ PAPER_QUERIES = ["living room", "bedroom", "kitchen"]  # what the paper retrieve
 _ROWS_PER_READ = 65536  # parquet rows (and embedding rows) held in memory at a time
 SIMILARITY = "similarity"  # the kNN cosine column of a query's output (read back as such)
 QUERY_SUMMARY = "query.json"  # in a finished `spfactory query` output: `path` then takes every row
-ROW_COLUMNS = ["url", "caption", "width", "height", SIMILARITY, "row"]  # what `LaionParquet.select` returns
 
 
 class KnnParams(Params):
@@ -174,7 +173,7 @@ class LaionParquet(UrlSource):
                 yield new_sample("url", row["url"], **extra)
 
     def select(self, piece: dict) -> pa.Table:
-        """The piece's selected rows (ROW_COLUMNS; `row` is the row number in its file), each URL once:
+        """The piece's selected rows (`row_schema()`; `row` is the row number in its file), each URL once:
         its first row in the piece."""
         import pyarrow as pa
         import pyarrow.compute as pc
@@ -206,24 +205,20 @@ class LaionParquet(UrlSource):
                 mask = pc.and_(mask, pc.greater_equal(batch.column(column), minimum))
             mask = pc.fill_null(mask, False)
             table = pa.Table.from_batches([batch]).filter(mask)
-            rows = pa.array(np.flatnonzero(mask.to_numpy(zero_copy_only=False)) + offset, pa.int64())
-            sims = pa.array(similarity[np.flatnonzero(mask.to_numpy(zero_copy_only=False))], from_pandas=True)
+            picked = np.flatnonzero(mask.to_numpy(zero_copy_only=False))
+            rows, sims = pa.array(picked + offset, pa.int64()), pa.array(similarity[picked], from_pandas=True)
             if SIMILARITY in table.column_names:  # a query's output read back: its cosines where kNN gave none
                 sims = pc.coalesce(sims, table.column(SIMILARITY).cast(pa.float64()))
-            kept.append(
-                pa.table(
-                    {
-                        name: table.column(column) if column in table.column_names else pa.nulls(len(table))
-                        for column, name in names.items()
-                    }
-                    | {SIMILARITY: sims, "row": rows}
-                )
-            )
+            out = {n: table.column(c) if c in table.column_names else pa.nulls(len(table)) for c, n in names.items()}
+            for size in ("width", "height"):  # some LAION releases list sizes as floats, a few of them NaN
+                if pa.types.is_floating(out[size].type):
+                    whole = pc.round(out[size])
+                    out[size] = pc.if_else(pc.is_finite(whole), whole, pa.scalar(None, whole.type))
+            kept.append(pa.table({**out, SIMILARITY: sims, "row": rows}).cast(row_schema()))
             offset += len(batch)
             if left == 0:
                 break
-        selected = pa.concat_tables(kept, promote_options="permissive") if kept else _empty_rows()
-        return first_of_each_url(selected.select(ROW_COLUMNS))
+        return first_of_each_url(pa.concat_tables(kept) if kept else row_schema().empty_table())
 
     def caption_pattern(self) -> str | None:
         """The RE2 expression (matched in any case) a caption must match; None: every caption."""
@@ -259,11 +254,14 @@ class LaionParquet(UrlSource):
             keep(pa.record_batch({self.params.caption_column: pa.array([""])}))
 
 
-def _empty_rows() -> pa.Table:
+def row_schema() -> pa.Schema:
+    """What `LaionParquet.select` returns, whatever types the metadata's columns have."""
     import pyarrow as pa
 
-    types = [pa.string(), pa.string(), pa.int64(), pa.int64(), pa.float64(), pa.int64()]
-    return pa.table({name: pa.array([], t) for name, t in zip(ROW_COLUMNS, types)})
+    return pa.schema(
+        [("url", pa.string()), ("caption", pa.string()), ("width", pa.int64()), ("height", pa.int64())]
+        + [(SIMILARITY, pa.float64()), ("row", pa.int64())]
+    )
 
 
 def first_of_each_url(table: pa.Table) -> pa.Table:

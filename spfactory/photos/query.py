@@ -4,9 +4,9 @@ parquet parts that `laion_parquet` reads back as its `path`: run the query once,
 Two rounds of tasks, on the recipe's executor (local processes or Ray):
 
   select   one task per piece of the metadata (the tasks `spfactory build` would run): the
-           selected rows, each URL once per piece, go to .spfactory/select/<piece>.parquet, one row
-           group per URL bucket (a hash of the URL), rows in file order within it.
-  dedupe   one task per bucket: its row group from every piece, in plan order, keeping each URL's
+           selected rows, each URL once per piece, go to .spfactory/select/<piece>.arrow, one record
+           batch per URL bucket (a hash of the URL), rows in file order within it.
+  dedupe   one task per bucket: its batch from every piece, in plan order, keeping each URL's
            first (file, row) occurrence, written as part-<bucket>.parquet in row groups of
            `items_per_task` rows (so a build from it gets that many images per task).
 
@@ -24,6 +24,7 @@ import math
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import numpy as np
 from tqdm import tqdm
 
 from spfactory.core.errors import UserError
@@ -88,7 +89,7 @@ def run_query(recipe, out: Path, overwrite: bool = False, progress: bool = True)
 
 
 def _piece_file(state: Path, index: int) -> Path:
-    return state / "select" / f"{index:06d}.parquet"
+    return state / "select" / f"{index:06d}.arrow"
 
 
 def _round(recipe, name: str, calls: list[tuple], markers: list[Path], total: int, size, progress: bool) -> list[dict]:
@@ -177,10 +178,11 @@ def bucket_of(url: str, buckets: int) -> int:
 
 
 def _select_task(recipe_text: str, piece: dict, path: str, buckets: int) -> dict:
-    """One piece's selected rows into `path`, one row group per bucket; its marker."""
+    """One piece's selected rows into `path`, an Arrow IPC file with one record batch per bucket (its
+    footer is a list of offsets, so a dedupe task reads its batch of each of thousands of pieces
+    without parsing a parquet footer per row group); its marker."""
     import pyarrow as pa
     import pyarrow.compute as pc
-    import pyarrow.parquet as pq
 
     where = f"{piece['file']} row groups {piece['row_groups'][0]}-{piece['row_groups'][1] - 1}"
     try:
@@ -198,18 +200,16 @@ def _select_task(recipe_text: str, piece: dict, path: str, buckets: int) -> dict
     rows = rows.append_column(
         "bucket", pa.array([bucket_of(url, buckets) for url in rows.column("url").to_pylist()], pa.int32())
     )
-    rows = rows.take(pc.sort_indices(rows, [("bucket", "ascending"), ("row", "ascending")]))
+    rows = rows.take(pc.sort_indices(rows, [("bucket", "ascending"), ("row", "ascending")])).combine_chunks()
     groups = {}
     tmp = Path(path + ".tmp")
     tmp.parent.mkdir(parents=True, exist_ok=True)
-    with pq.ParquetWriter(tmp, rows.schema) as writer:
+    with pa.OSFile(str(tmp), "wb") as sink, pa.ipc.new_file(sink, rows.schema) as writer:
         bucket_column = rows.column("bucket").to_numpy()
-        for bucket in sorted(set(bucket_column.tolist())):
-            start, stop = (
-                int(v) for v in (bucket_column.searchsorted(bucket), bucket_column.searchsorted(bucket, "right"))
-            )
+        for bucket in np.unique(bucket_column).tolist():
+            start, stop = np.searchsorted(bucket_column, [bucket, bucket + 1])
             groups[str(bucket)] = len(groups)
-            writer.write_table(rows.slice(start, stop - start), row_group_size=stop - start)
+            writer.write_batch(rows.slice(start, stop - start).to_batches()[0])
     tmp.replace(path)
     return {"scanned": piece["rows"], "rows": len(rows), "groups": groups, "rejects": [], **_written(path)}
 
@@ -219,14 +219,14 @@ def _dedupe_task(recipe_text: str, pieces: list[str], markers: list[dict], bucke
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    tables = [
-        pq.ParquetFile(path).read_row_group(marker["groups"][str(bucket)])
+    batches = [
+        pa.ipc.open_file(pa.memory_map(path)).get_batch(marker["groups"][str(bucket)])
         for path, marker in zip(pieces, markers)
         if str(bucket) in marker["groups"]
     ]
-    if not tables:
+    if not batches:
         return {"rows": 0, "duplicates": 0, "part": None, "file": None}
-    rows = pa.concat_tables(tables)
+    rows = pa.Table.from_batches(batches)
     unique = first_of_each_url(rows)
     p = _source(recipe_text).params
     # the recipe's own column names, so the same recipe reads the output back (`--set source.path=...`)

@@ -141,6 +141,20 @@ def test_unreadable_part_is_a_clear_error(tmp_path):
     assert laion_module.parquet_files(folder) == [folder / "part-00000.parquet", folder / "part-00001.parquet"]
 
 
+def test_sizes_listed_as_floats_and_missing_columns_read_as_one_schema(tmp_path):
+    folder = tmp_path / "meta"
+    folder.mkdir()
+    pq.write_table(
+        pa.table({"url": ["http://f/0.jpg", "http://f/1.jpg"], "WIDTH": [640.0, float("nan")]}), folder / "a.parquet"
+    )
+    source = laion(path=str(folder), queries=[], width_column="WIDTH")
+    [task] = source.plan()
+    rows = source.select(task.items[0])
+    assert rows.schema == laion_module.row_schema()  # no caption or height column: nulls of the same types
+    assert rows.column("width").to_pylist() == [640, None]
+    assert [s.meta["extra"] for s in source.read(task)] == [{}, {}]
+
+
 # --------------------------------------------------------------------------- kNN, exact
 
 EMBEDDINGS = np.array([[1, 0, 0], [0.9, 0.1, 0], [0, 1, 0], [0, 0.8, 0.2], [0, 0, 1], [-1, 0, 0]], np.float32)
