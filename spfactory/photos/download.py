@@ -214,7 +214,7 @@ def _body(response: requests.Response, deadline: float, params: DownloadParams) 
             if size > params.max_bytes:
                 raise FetchError(f"too large (over max_bytes, {params.max_bytes:,} bytes)")
             if time.monotonic() > deadline:  # a server trickling bytes never trips the socket timeout
-                raise _timed_out(params)
+                raise TimedOut(params)
             chunks.append(chunk)
     except requests.RequestException as error:
         raise _failure(error, params) from None
@@ -224,12 +224,8 @@ def _body(response: requests.Response, deadline: float, params: DownloadParams) 
 def _left(deadline: float, params: DownloadParams) -> float:
     left = deadline - time.monotonic()
     if left <= 0:
-        raise _timed_out(params)
+        raise TimedOut(params)
     return left
-
-
-def _timed_out(params: DownloadParams) -> FetchError:
-    return TimedOut(params)
 
 
 def _failure(error: requests.RequestException, params: DownloadParams) -> FetchError:
@@ -237,7 +233,7 @@ def _failure(error: requests.RequestException, params: DownloadParams) -> FetchE
 
     text = str(error)
     if isinstance(error, requests.Timeout) or "timed out" in text:  # body reads wrap timeouts in ConnectionError
-        return _timed_out(params)
+        return TimedOut(params)
     cause = re.search(r"\[Errno -?\d+\] ([^'\")]+)", text)
     detail = cause.group(1).strip() if cause else f"{type(error).__name__}: {text[:200]}"
     if "Failed to resolve" in text:  # a name that does not resolve will not resolve on a retry either
