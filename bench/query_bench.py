@@ -107,6 +107,12 @@ def driver(path: Path) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+def _best(runs) -> dict:
+    """Per figure, the least of several runs (a run is slowed by other work, never sped up)."""
+    runs = list(runs)
+    return {key: min(run[key] for run in runs) for key in runs[0]}
+
+
 def selection_vs_duckdb(path: Path) -> dict:
     """Rows/s of one worker's selection (every piece of one 1M-row file) and of DuckDB's single-threaded
     regex over the same file, best of 3 each, alternating."""
@@ -144,16 +150,20 @@ def selection_vs_duckdb(path: Path) -> dict:
 
 
 def query_workers(path: Path) -> dict:
-    """Wall time of a whole `spfactory query` (select and dedupe) with 1 and 2 local workers."""
+    """Wall time of a whole `spfactory query` (select and dedupe, worker start-up included) with 1 and 2
+    local workers."""
     from spfactory.core.recipe import validate_recipe
     from spfactory.photos.query import run_query
 
-    seconds = {}
+    seconds = {1: [], 2: []}
     with tempfile.TemporaryDirectory() as tmp:
-        for workers in (1, 2):
-            start = time.perf_counter()
-            summary = run_query(validate_recipe(recipe(path, workers)), Path(tmp) / str(workers), progress=False)
-            seconds[workers] = time.perf_counter() - start
+        for attempt in range(3):  # alternating, best of 3: the cores are shared with other work
+            for workers in (1, 2):
+                start = time.perf_counter()
+                out = Path(tmp) / f"{workers}-{attempt}"
+                summary = run_query(validate_recipe(recipe(path, workers)), out, progress=False)
+                seconds[workers].append(time.perf_counter() - start)
+    seconds = {workers: min(times) for workers, times in seconds.items()}
     return {
         "rows": summary["rows_scanned"],
         "selected": summary["selected"],
@@ -165,7 +175,7 @@ def query_workers(path: Path) -> dict:
 
 def run(small: int = 1_000_000, large: int = 10_000_000) -> dict:
     folders = {rows: metadata(rows) for rows in (small, large)}
-    plans = {rows: driver(folder) for rows, folder in folders.items()}
+    plans = {rows: _best(driver(folder) for _ in range(3)) for rows, folder in folders.items()}
     big, little = plans[large], plans[small]
     return {
         "driver": {f"{rows // 1_000_000}M": {k: round(v, 3) for k, v in p.items()} for rows, p in plans.items()},

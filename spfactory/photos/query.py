@@ -29,8 +29,7 @@ from tqdm import tqdm
 
 from spfactory.core.errors import UserError
 from spfactory.core.output import STATE_DIR, claim_output, write_json_atomic
-from spfactory.core.recipe import validate_recipe
-from spfactory.photos.laion import QUERY_SUMMARY, LaionParquet, first_of_each_url
+from spfactory.photos.laion import QUERY_SUMMARY, LaionParams, LaionParquet, first_of_each_url
 
 ROWS_PER_BUCKET = 4_000_000  # metadata rows per URL bucket: a dedupe task holds at most this many
 
@@ -49,13 +48,13 @@ def run_query(recipe, out: Path, overwrite: bool = False, progress: bool = True)
     source = LaionParquet(recipe.source, recipe)
     pieces = source.pieces()
     buckets = max(1, math.ceil(sum(piece["rows"] for piece in pieces) / ROWS_PER_BUCKET))
-    recipe_text = json.dumps(recipe.model_dump(mode="json"))
+    source_text = json.dumps(recipe.source.model_dump(mode="json", exclude={"kind"}))
     state = out / STATE_DIR
     with claim_output(recipe, out, overwrite):
         selected = _round(
             recipe,
             "select",
-            [(recipe_text, piece, str(_piece_file(state, i)), buckets) for i, piece in enumerate(pieces)],
+            [(source_text, piece, str(_piece_file(state, i)), buckets) for i, piece in enumerate(pieces)],
             [_piece_file(state, i).with_suffix(".json") for i in range(len(pieces))],
             sum(piece["rows"] for piece in pieces),
             lambda marker: marker["scanned"],
@@ -65,7 +64,7 @@ def run_query(recipe, out: Path, overwrite: bool = False, progress: bool = True)
             recipe,
             "dedupe",
             [
-                (recipe_text, [str(_piece_file(state, i)) for i in range(len(pieces))], selected, b, str(out))
+                (source_text, [str(_piece_file(state, i)) for i in range(len(pieces))], selected, b, str(out))
                 for b in range(buckets)
             ],
             [state / "dedupe" / f"{b:05d}.json" for b in range(buckets)],
@@ -167,9 +166,9 @@ def _run_calls(config, function: Callable, calls: list[tuple[int, tuple]]) -> It
 
 
 @functools.cache
-def _source(recipe_text: str) -> LaionParquet:
-    recipe = validate_recipe(json.loads(recipe_text), origin="<recipe sent to a worker>")
-    return LaionParquet(recipe.source, recipe)
+def _source(source_text: str) -> LaionParquet:
+    """The source from its parameters alone: a worker then starts without loading every component."""
+    return LaionParquet(LaionParams.model_validate_json(source_text), None)
 
 
 def bucket_of(url: str, buckets: int) -> int:
@@ -177,7 +176,7 @@ def bucket_of(url: str, buckets: int) -> int:
     return int.from_bytes(hashlib.sha1(url.encode()).digest()[:8], "little") % buckets
 
 
-def _select_task(recipe_text: str, piece: dict, path: str, buckets: int) -> dict:
+def _select_task(source_text: str, piece: dict, path: str, buckets: int) -> dict:
     """One piece's selected rows into `path`, an Arrow IPC file with one record batch per bucket (its
     footer is a list of offsets, so a dedupe task reads its batch of each of thousands of pieces
     without parsing a parquet footer per row group); its marker."""
@@ -186,7 +185,7 @@ def _select_task(recipe_text: str, piece: dict, path: str, buckets: int) -> dict
 
     where = f"{piece['file']} row groups {piece['row_groups'][0]}-{piece['row_groups'][1] - 1}"
     try:
-        rows = _source(recipe_text).select(piece)
+        rows = _source(source_text).select(piece)
     except (pa.ArrowException, OSError) as error:  # a damaged part: recorded, and the query goes on
         reason = f"cannot read {where}: {error}"
         return {
@@ -214,7 +213,7 @@ def _select_task(recipe_text: str, piece: dict, path: str, buckets: int) -> dict
     return {"scanned": piece["rows"], "rows": len(rows), "groups": groups, "rejects": [], **_written(path)}
 
 
-def _dedupe_task(recipe_text: str, pieces: list[str], markers: list[dict], bucket: int, out: str) -> dict:
+def _dedupe_task(source_text: str, pieces: list[str], markers: list[dict], bucket: int, out: str) -> dict:
     """Bucket `bucket` of every piece, each URL once (its first occurrence in plan order), into a part."""
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -228,7 +227,7 @@ def _dedupe_task(recipe_text: str, pieces: list[str], markers: list[dict], bucke
         return {"rows": 0, "duplicates": 0, "part": None, "file": None}
     rows = pa.Table.from_batches(batches)
     unique = first_of_each_url(rows)
-    p = _source(recipe_text).params
+    p = _source(source_text).params
     # the recipe's own column names, so the same recipe reads the output back (`--set source.path=...`)
     names = {"url": p.url_column, "caption": p.caption_column, "width": p.width_column, "height": p.height_column}
     unique = unique.drop_columns(["bucket"])
