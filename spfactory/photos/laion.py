@@ -173,8 +173,11 @@ class LaionParquet(UrlSource):
                 yield new_sample("url", row["url"], **extra)
 
     def select(self, piece: dict) -> pa.Table:
-        """The piece's selected rows (`row_schema()`; `row` is the row number in its file), each URL once:
-        its first row in the piece."""
+        """The piece's selected rows, each URL once: its first row in the piece."""
+        return first_of_each_url(self.matching(piece))
+
+    def matching(self, piece: dict) -> pa.Table:
+        """The piece's rows the query selects (`row_schema()`; `row` is the row number in its file)."""
         import pyarrow as pa
         import pyarrow.compute as pc
         import pyarrow.parquet as pq
@@ -218,7 +221,7 @@ class LaionParquet(UrlSource):
             offset += len(batch)
             if left == 0:
                 break
-        return first_of_each_url(pa.concat_tables(kept) if kept else row_schema().empty_table())
+        return pa.concat_tables(kept) if kept else row_schema().empty_table()
 
     def caption_pattern(self) -> str | None:
         """The RE2 expression (matched in any case) a caption must match; None: every caption."""

@@ -72,18 +72,18 @@ def run_query(recipe, out: Path, overwrite: bool = False, progress: bool = True)
             lambda marker: 1,
             progress,
         )
-    rejects = [reject for marker in selected for reject in marker["rejects"]]
-    with open(out / "rejects.jsonl", "w") as f:
-        f.writelines(json.dumps(reject) + "\n" for reject in rejects)
-    summary = {
-        "pieces": len(pieces),
-        "rows_scanned": sum(marker["scanned"] for marker in selected),
-        "selected": sum(marker["rows"] for marker in parts),
-        "duplicates": sum(marker["duplicates"] for marker in parts),
-        "rejected": len(rejects),
-        "parts": [marker["part"] for marker in parts if marker["part"]],
-    }
-    write_json_atomic(out / QUERY_SUMMARY, summary)
+        rejects = [reject for marker in selected for reject in marker["rejects"]]
+        with open(out / "rejects.jsonl", "w") as f:
+            f.writelines(json.dumps(reject) + "\n" for reject in rejects)
+        summary = {
+            "pieces": len(pieces),
+            "rows_scanned": sum(marker["scanned"] for marker in selected),
+            "selected": sum(marker["rows"] for marker in parts),
+            "duplicates": sum(marker["duplicates"] for marker in selected + parts),  # within and across pieces
+            "rejected": len(rejects),
+            "parts": [marker["part"] for marker in parts if marker["part"]],
+        }
+        write_json_atomic(out / QUERY_SUMMARY, summary)
     return summary
 
 
@@ -115,7 +115,10 @@ def _finished(marker: Path) -> dict | None:
     """A task's marker, if it is there and the file it wrote is too, at its recorded size."""
     if not marker.exists():
         return None
-    done = json.loads(marker.read_text())
+    try:
+        done = json.loads(marker.read_text())
+    except ValueError:  # damaged (a full disk): the task is redone
+        return None
     written = Path(done["file"]) if done["file"] else None
     return done if written is None or (written.is_file() and written.stat().st_size == done["bytes"]) else None
 
@@ -185,16 +188,18 @@ def _select_task(source_text: str, piece: dict, path: str, buckets: int) -> dict
 
     where = f"{piece['file']} row groups {piece['row_groups'][0]}-{piece['row_groups'][1] - 1}"
     try:
-        rows = _source(source_text).select(piece)
+        listed = _source(source_text).matching(piece)
     except (pa.ArrowException, OSError) as error:  # a damaged part: recorded, and the query goes on
         reason = f"cannot read {where}: {error}"
         return {
             "scanned": piece["rows"],
             "rows": 0,
+            "duplicates": 0,
             "groups": {},
             "rejects": [{"key": where, "reason": reason, "stage": "query"}],
             "file": None,
         }
+    rows = first_of_each_url(listed)
     rows = rows.append_column("origin_file", pa.array([piece["file"]] * len(rows), pa.string()))
     rows = rows.append_column(
         "bucket", pa.array([bucket_of(url, buckets) for url in rows.column("url").to_pylist()], pa.int32())
@@ -210,7 +215,8 @@ def _select_task(source_text: str, piece: dict, path: str, buckets: int) -> dict
             groups[str(bucket)] = len(groups)
             writer.write_batch(rows.slice(start, stop - start).to_batches()[0])
     tmp.replace(path)
-    return {"scanned": piece["rows"], "rows": len(rows), "groups": groups, "rejects": [], **_written(path)}
+    marker = {"scanned": piece["rows"], "rows": len(rows), "duplicates": len(listed) - len(rows), "groups": groups}
+    return {**marker, "rejects": [], **_written(path)}
 
 
 def _dedupe_task(source_text: str, pieces: list[str], markers: list[dict], bucket: int, out: str) -> dict:

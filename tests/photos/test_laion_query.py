@@ -51,6 +51,8 @@ def test_query_dedupes_across_files_and_is_read_back(tmp_path):
     assert rows[0]["similarity"] is None
     assert summary["selected"] == 3 and summary["duplicates"] == 1 and summary["rows_scanned"] == 8
     assert summary["pieces"] == 4 and summary["rejected"] == 0
+    one_file = recipe_with(path=write_parts(tmp_path / "one", ROWS, parts=1))  # a/0 twice in one piece
+    assert run_query(one_file, tmp_path / "one-urls", progress=False)["duplicates"] == 1
 
     build = recipe_with(path=str(tmp_path / "urls"), queries=["nothing matches this"])  # every row is taken
     source = LaionParquet(build.source, build)
