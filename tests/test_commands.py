@@ -61,10 +61,11 @@ def test_help_and_validate_import_no_heavy_module(args):
     assert heavy == [], f"spfactory {' '.join(args)} imported {heavy}"
 
 
-def test_validating_a_dataset_recipe_imports_only_the_kinds_it_uses():
+def test_validating_a_dataset_recipe_imports_only_the_components_it_names():
     modules = probe(["validate", "recipes/sim-demo.yaml"])["modules"]
-    assert "spfactory.sim.scenes.sources" in modules and "spfactory.photos.detect" in modules  # sources, stages
-    assert not [m for m in modules if m.startswith(("spfactory.eval", "spfactory.embodied", "PIL"))]
+    assert "spfactory.sim.scenes.sources" in modules and "spfactory.sim.views.stage" in modules  # its source, stage
+    unused = ("spfactory.photos", "spfactory.vision", "spfactory.eval", "spfactory.embodied", "PIL", "logging")
+    assert not [m for m in modules if m.startswith(unused)]
 
 
 def write_recipe(path: Path, **changes) -> str:

@@ -191,36 +191,39 @@ def test_a_set_value_that_is_not_yaml(tmp_path):
         load_recipe(write(tmp_path, SYNTHETIC_RECIPE), ["name=["])
 
 
-def test_every_component_module_is_listed_for_each_kind_it_registers():
-    """A module missing from a kind's entry point group would register that kind only if some other
-    import happened to load it first."""
+def test_the_entry_points_say_where_each_component_is():
+    """Each entry is a component's name and the module that registers it (a lookup imports that
+    module only), and each module is listed for every kind it registers (importing a kind's group
+    finds all of them; a name no entry has imports the group)."""
     from importlib.metadata import entry_points
 
     from spfactory.core import registry
 
-    listed = {
-        (entry.value, group.removeprefix("spfactory."))
-        for group in map("spfactory.{}".format, registry.KINDS)
-        for entry in entry_points(group=group)
-    }
+    listed = {(kind, e.name, e.value) for kind in registry.KINDS for e in entry_points(group=f"spfactory.{kind}")}
     for kind in registry.KINDS:
         registry.load_components(kind)
-    registered = {(cls.__module__, kind) for kind, known in registry._registry.items() for cls in known.values()}
-    assert {(m, k) for m, k in registered if m.startswith("spfactory.")} == listed
+    registered = {
+        (kind, cls.name, cls.__module__)
+        for kind, known in registry._registry.items()
+        for cls in known.values()
+        if cls.__module__.startswith("spfactory.")
+    }
+    assert listed <= registered
+    assert {(kind, module) for kind, _, module in listed} == {(kind, module) for kind, _, module in registered}
 
 
 def test_validating_builds_the_models_of_the_components_the_recipe_names_only():
-    from spfactory.core.recipe import named_tags, recipe_model
+    from spfactory.core.recipe import named_components, recipe_model
 
-    assert named_tags(SYNTHETIC_RECIPE) == {"synthetic", "draw_tabletop", "object_area"}
-    models = recipe_model(named_tags(SYNTHETIC_RECIPE)).model_json_schema()["$defs"]
-    assert sorted(models) == [
+    named = named_components(SYNTHETIC_RECIPE)
+    assert named == ({"synthetic"}, {"draw_tabletop", "object_area"})
+    models = sorted(recipe_model(*named).model_json_schema()["$defs"])
+    assert models == [
         "DrawTabletopConfig",
         "ExecutorConfig",
         "ObjectAreaConfig",
         "ShardsConfig",
         "SyntheticSourceConfig",
     ]
-    assert named_tags({"source": "synthetic", "stages": [{"stage": ["a"]}, {"stage": "inpaint", "backend": "sd"}]}) == {
-        "inpaint:sd"
-    }
+    odd = {"source": "synthetic", "stages": [{"stage": ["a"]}, {"stage": "inpaint", "backend": "sd"}]}
+    assert named_components(odd) == (set(), {"inpaint:sd"})

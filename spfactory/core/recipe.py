@@ -55,11 +55,15 @@ class ExecutorConfig(Params):
 
 def component_union(kinds: str | tuple[str, ...], key: str, only: frozenset[str] | None = None):
     """A tagged union of the parameter models of every registered component of `kinds`, keyed by `key`;
-    with `only`, of those tags alone (when none of them is registered, of all: the errors list them)."""
+    with `only`, of those tags alone (importing only their modules)."""
     kinds = (kinds,) if isinstance(kinds, str) else kinds
-    registered = [item for kind in kinds for item in registry.components(kind).items()]
+    names = None if only is None else {registry.untag(tag_name)[0] for tag_name in only}
+    registered = [item for kind in kinds for item in registry.components(kind, names).items()]
+    selected = [item for item in registered if only is None or item[0] in only]
+    if not selected:  # none of `only` is registered: a union of all, whose errors list the valid ones
+        selected = [item for kind in kinds for item in registry.components(kind).items()]
     members = []
-    for tag_name, cls in [item for item in registered if only is None or item[0] in only] or registered:
+    for tag_name, cls in selected:
         backend = registry.untag(tag_name)[1]
         fields: dict[str, Any] = {key: (Literal[cls.name], ...)}
         if backend:
@@ -87,9 +91,9 @@ def component_union(kinds: str | tuple[str, ...], key: str, only: frozenset[str]
 
 
 @functools.cache
-def recipe_model(tags: frozenset[str] | None = None) -> type[BaseModel]:
-    """The dataset recipe model. With `tags`, its source and stage unions hold only those components:
-    validating a recipe builds the models of what it names, not of every registered component."""
+def recipe_model(sources: frozenset[str] | None = None, stages: frozenset[str] | None = None) -> type[BaseModel]:
+    """The dataset recipe model. Given the tags of the `sources` and `stages` a recipe names, its unions
+    hold only those: validating a recipe builds (and imports) what it names, not every registered one."""
     return create_model(
         "Recipe",
         __base__=Params,
@@ -101,8 +105,8 @@ def recipe_model(tags: frozenset[str] | None = None) -> type[BaseModel]:
         shards=(ShardsConfig, ShardsConfig()),
         executor=(ExecutorConfig, ExecutorConfig()),
         categories=(list[str], Field(min_length=1, description="object categories to produce")),
-        source=(component_union("source", "kind", tags), Field(description="where items come from")),
-        stages=(list[component_union("stage", "stage", tags)], Field(description="steps applied in order")),
+        source=(component_union("source", "kind", sources), Field(description="where items come from")),
+        stages=(list[component_union("stage", "stage", stages)], Field(description="steps applied in order")),
     )
 
 
@@ -184,16 +188,19 @@ def load_recipe(path: str | Path, overrides: tuple[str, ...] | list[str] = ()):
 
 
 def validate_recipe(raw: dict, origin: str = "<recipe>"):
-    return validate_model(recipe_model(named_tags(raw)), raw, origin)
+    return validate_model(recipe_model(*named_components(raw)), raw, origin)
 
 
-def named_tags(raw: dict) -> frozenset[str]:
-    """The components a raw recipe names: its source's and its stages' tags (name or name:backend)."""
+def named_components(raw: dict) -> tuple[frozenset[str], frozenset[str]]:
+    """The tags (name or name:backend) of the source and of the stages a raw recipe names."""
     stages = raw.get("stages") if isinstance(raw.get("stages"), list) else []
-    entries = [(raw.get("source"), "kind")] + [(stage, "stage") for stage in stages]
+    return _tags_of([raw.get("source")], "kind"), _tags_of(stages, "stage")
+
+
+def _tags_of(entries: list, key: str) -> frozenset[str]:
     return frozenset(
         registry.tag(entry[key], entry.get("backend"))
-        for entry, key in entries
+        for entry in entries
         if isinstance(entry, dict) and isinstance(entry.get(key), str) and isinstance(entry.get("backend"), str | None)
     )
 

@@ -8,13 +8,15 @@ has every registered component of that kind as a backend: one stage class, one e
 
 Modules are found through entry points, so the core never imports the layers above it and other
 packages can add their own components the same way: group `spfactory.<kind>` lists the modules
-that register that kind, imported when the kind is first asked for (validating a dataset recipe
-imports no eval or embodied module); group `spfactory.components` lists modules of any kind,
+that register that kind, each under the name of every component it registers, so that looking
+up or validating a recipe imports the modules of the components it names only (a name listed
+nowhere imports the whole group); group `spfactory.components` lists modules of any kind,
 imported with the first kind. Component modules keep their heavy imports (torch, models, the
 simulator) inside the functions that use them, so listing and validating components stays fast."""
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from importlib.metadata import EntryPoints, entry_points
 from typing import TypeVar
 
@@ -60,8 +62,9 @@ def register(kind: str):
     return decorator
 
 
-def load_components(kind: str) -> None:
-    """Import the modules that register `kind`s (see the module docstring), once."""
+def load_components(kind: str, names: Collection[str] | None = None) -> None:
+    """Import the modules that register `kind`s (see the module docstring), or, given `names`, those
+    listed under these names; each group's modules all once a name is not found that way."""
     global _loaded, _entry_points
     if not _loaded:
         _entry_points = entry_points()  # one scan of the installed packages for every group
@@ -69,17 +72,28 @@ def load_components(kind: str) -> None:
         for entry in _entry_points.select(group=ANY_KIND_GROUP):
             entry.load()
         _loaded = True
-    if kind not in _loaded_kinds:
-        for entry in _entry_points.select(group=f"spfactory.{kind}"):
-            entry.load()
-        _loaded_kinds.add(kind)
+    if kind in _loaded_kinds:
+        return
+    entries = _entry_points.select(group=f"spfactory.{kind}")
+    if names is not None:
+        for entry in entries:
+            if entry.name in names:
+                entry.load()
+        if set(names) <= {cls.name for cls in _registry[kind].values()}:
+            return
+    for entry in entries:
+        entry.load()
+    _loaded_kinds.add(kind)
 
 
-def components(kind: str) -> dict[str, type]:
-    """Every `kind` by its tag (name, or name:backend); a stage with a `backend_kind` once per backend."""
-    load_components(kind)
+def components(kind: str, names: Collection[str] | None = None) -> dict[str, type]:
+    """Every `kind` by its tag (name, or name:backend), or those named `names` (importing only their
+    modules); a stage with a `backend_kind` once per backend."""
+    load_components(kind, names)
     found: dict[str, type] = {}
     for registered, cls in _registry[kind].items():
+        if names is not None and cls.name not in names:
+            continue
         backend_kind = getattr(cls, "backend_kind", None)
         keys = [tag(cls.name, backend) for backend in components(backend_kind)] if backend_kind else [registered]
         for key in keys:
@@ -90,10 +104,11 @@ def components(kind: str) -> dict[str, type]:
 
 def lookup(kind: str, name: str, backend: str | None = None) -> type:
     """The class registered for `name` (and `backend`), or an error listing the valid ones."""
-    known = components(kind)
     key = tag(name, backend)
-    if key in known:
-        return known[key]
+    named = components(kind, {name})
+    if key in named:
+        return named[key]
+    known = components(kind)
     backends = sorted(b for n, b in map(untag, known) if n == name and b)
     if backends:
         problem = f"has no backend {backend!r}" if backend else "needs a `backend`"
