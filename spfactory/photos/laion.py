@@ -20,6 +20,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from spfactory.core.components import Task, chunk_tasks
+from spfactory.core.errors import UserError
 from spfactory.core.recipe import Params, RecipeError
 from spfactory.core.registry import register
 from spfactory.photos.sources import SplitParams, UrlSource, new_sample
@@ -165,8 +166,17 @@ class LaionParquet(UrlSource):
             )
 
     def read(self, task: Task) -> Iterator:
+        import pyarrow as pa
+
         for piece in task.items:
-            for row in self.select(piece).to_pylist():
+            try:
+                rows = self.select(piece)
+            except (pa.ArrowException, OSError) as error:  # the engine takes no rejects from sources yet
+                raise MetadataError(
+                    f"{unreadable(piece, error)}. Replace the damaged part, or move it out of `path`; "
+                    "`spfactory query` records such parts as rejects and goes on"
+                ) from None
+            for row in rows.to_pylist():
                 extra = {name: row[name] for name in ("caption", SIMILARITY) if row[name] is not None}
                 if row["width"] and row["height"]:
                     extra["listed_size"] = [row["width"], row["height"]]
@@ -255,6 +265,16 @@ class LaionParquet(UrlSource):
         keep = self._caption_filter()
         if keep is not None:
             keep(pa.record_batch({self.params.caption_column: pa.array([""])}))
+
+
+class MetadataError(UserError, RuntimeError):
+    """A metadata part that cannot be read while a task runs (its footer was readable at planning)."""
+
+
+def unreadable(piece: dict, error: Exception) -> str:
+    """Why a piece could not be read, on one line (Arrow's messages span several)."""
+    first, stop = piece["row_groups"]
+    return f"cannot read {piece['file']} row groups {first}-{stop - 1}: {' '.join(str(error).split()).rstrip('.')}"
 
 
 def row_schema() -> pa.Schema:

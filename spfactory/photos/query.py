@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 from spfactory.core.errors import UserError
 from spfactory.core.output import STATE_DIR, claim_output, write_json_atomic
-from spfactory.photos.laion import QUERY_SUMMARY, LaionParams, LaionParquet, first_of_each_url
+from spfactory.photos.laion import QUERY_SUMMARY, LaionParams, LaionParquet, first_of_each_url, unreadable
 
 ROWS_PER_BUCKET = 4_000_000  # metadata rows per URL bucket: a dedupe task holds at most this many
 
@@ -186,17 +186,15 @@ def _select_task(source_text: str, piece: dict, path: str, buckets: int) -> dict
     import pyarrow as pa
     import pyarrow.compute as pc
 
-    where = f"{piece['file']} row groups {piece['row_groups'][0]}-{piece['row_groups'][1] - 1}"
     try:
         listed = _source(source_text).matching(piece)
     except (pa.ArrowException, OSError) as error:  # a damaged part: recorded, and the query goes on
-        reason = f"cannot read {where}: {error}"
         return {
             "scanned": piece["rows"],
             "rows": 0,
             "duplicates": 0,
             "groups": {},
-            "rejects": [{"key": where, "reason": reason, "stage": "query"}],
+            "rejects": [{"key": piece["file"], "reason": unreadable(piece, error), "stage": "query"}],
             "file": None,
         }
     rows = first_of_each_url(listed)

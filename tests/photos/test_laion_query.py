@@ -13,7 +13,7 @@ from spfactory.cli import app
 from spfactory.core.output import STATE_DIR, OutputConflict
 from spfactory.core.recipe import RecipeError
 from spfactory.photos import query as query_module
-from spfactory.photos.laion import LaionParquet, parquet_files
+from spfactory.photos.laion import LaionParquet, MetadataError, parquet_files
 from spfactory.photos.query import run_query
 from tests.photos.test_laion import ROWS, knn_files, recipe_with, write_parts
 
@@ -116,6 +116,9 @@ def test_a_damaged_part_is_a_reject_and_the_query_goes_on(tmp_path):
         "http://a/0.jpg",
         "http://a/2.jpg",
     ]
+    source = LaionParquet(recipe_with(path=path).source, None)
+    with pytest.raises(MetadataError, match=f"cannot read {damaged} row groups 0-0: .*Replace the damaged part"):
+        list(source.read(source.plan()[1]))  # a build: the task ends with the reason (no crash, no silent loss)
 
 
 @pytest.mark.slow
