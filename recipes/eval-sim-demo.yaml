@@ -7,7 +7,7 @@ cpu_threads: 1
 data: {path: out/sim-demo, split: val}
 examples: {count: 8, stride: 29}
 # every sample's input and each method's mask in out/eval-sim-demo/predictions/ (6 MB; the input of
-# `spfactory study create`, see README: Human preference study)
+# `spfactory study create`, docs/study.md)
 save_predictions: true
 methods:
   - {method: clip_unet, checkpoint: out/train-sim-demo/model, label: CLIP-UNet (small encoder)}

@@ -1,4 +1,4 @@
-# The README's result: CLIP-UNet (trained by recipes/train-sim.yaml) against the paper's
+# The learned result (docs/train-eval.md): CLIP-UNet (trained by recipes/train-sim.yaml) against the paper's
 # baselines on the 8 held-out homes of out/sim-train (val split, by scene). CPU, about a minute.
 # Every report starts with the ground truth scored as a prediction (the metrics' self-check).
 # The centre ellipse's 5% is fixed, not tuned on these results. Prior+Detector with Table 5 priors

@@ -3,7 +3,7 @@
 # kept at >= 5% coverage) plus 3 frontier-exploration runs per scene from random starts, 250
 # frames sampled from each, no coverage filter. The paper renders HSSD houses in Habitat; here
 # the scenes are procedural homes of 4-6 rooms (to render real HSSD scenes, swap the source for
-# `habitat_scenes`, see the README). Which 8 of the 9 categories the paper used is not said:
+# `habitat_scenes`, see docs/simulator.md). Which 8 of the 9 categories the paper used is not said:
 # trash cans are left out here because appendix Table 5 gives them no receptacle, so RSP/RSR
 # cannot score them. 640x480 is the Stretch head camera of the embodied evaluation.
 # One difference on purpose: the polar cameras are aimed so the object lands anywhere in the

@@ -1,4 +1,4 @@
-# Training data for the README's learned result: 40 procedural homes of 2-3 rooms (32 train,
+# Training data for the learned result (docs/train-eval.md): 40 procedural homes of 2-3 rooms (32 train,
 # 8 held out for val: the split is by scene, no home is in both), 160x120.
 # - polar views around every object, aimed so the object lands anywhere in the frame
 #   (aim_spread 0.8), not in the middle: a model cannot score by painting the centre;

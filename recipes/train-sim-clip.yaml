@@ -1,7 +1,7 @@
 # The paper's configuration on a GPU: a frozen CLIP ViT-B/16 image trunk (multi-scale features from
 # 4 of its 12 layers) and CLIP's frozen text embedding of the category, soft Dice, SGD (momentum
 # 0.9, weight decay 5e-4, lr 3e-4), batch 32, mixed precision; with what the CPU result measured
-# (README: The result): the placement target, group norm, the receptacle head, random crops.
+# (docs/train-eval.md: The result): the placement target, group norm, the receptacle head, random crops.
 # Needs the weights: a local folder
 # written by `CLIPModel.save_pretrained` (or the hub id where the hub is reachable).
 #   spfactory train recipes/train-sim-clip.yaml                                   # one GPU

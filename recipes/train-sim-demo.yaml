@@ -17,7 +17,7 @@ data:
   batch_size: 16
   workers: 2
   val_batches: 4
-  target: placement  # as recipes/train-sim.yaml, the README's result
+  target: placement  # as recipes/train-sim.yaml, the learned result in docs/train-eval.md
 model:
   input_size: [120, 160]
   image_encoder: {kind: small, channels: [16, 32, 64, 96]}

@@ -1,4 +1,4 @@
-# The README's result: CLIP-UNet with the small CPU encoder, trained on the 32 train homes of
+# The learned result (docs/train-eval.md): CLIP-UNet with the small CPU encoder, trained on the 32 train homes of
 # out/sim-train (`spfactory render-sim recipes/sim-train.yaml`), validated on its 8 held-out homes.
 # - target: placement, every valid surface in view for the category (a dense answer; the paper's
 #   `object` target is one right answer out of many, and where the object is out of view it is
@@ -6,7 +6,7 @@
 # - group norm (batch norm's running statistics miss the category-conditioned features at
 #   inference: the model predicted nothing), an auxiliary receptacle head (which receptacle each
 #   pixel shows: a dense signal; at 2000 steps RSP 41 -> 51 on val), large random crops;
-# - 6000 steps, checkpoints every 1000 (the README's learning curve evaluates them).
+# - 6000 steps, checkpoints every 1000 (the learning curve in docs/train-eval.md evaluates them).
 # About 16 minutes on 2 quiet CPU cores. Then: spfactory eval recipes/eval-sim.yaml
 name: train-sim
 description: Small-encoder CLIP-UNet (placement target, receptacle head) on 32 simulated homes, CPU.

@@ -1,4 +1,4 @@
-"""The one sample record every producer writes and every consumer reads (see the README).
+"""The one sample record every producer writes and every consumer reads (docs/shard-format.md).
 
 A sample is a set of files sharing a key in a WebDataset tar:
   <key>.jpg               the scene WITHOUT the object (the model input)

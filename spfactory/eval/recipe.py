@@ -58,7 +58,7 @@ MethodEntry = component_union("method", "method")
 
 
 class EvalRecipe(Params):
-    """An evaluation recipe (see README: Eval recipe reference)."""
+    """An evaluation recipe (docs/train-eval.md: Eval recipe reference)."""
 
     name: str = Field(description="recipe name, in the report")
     description: str = ""

@@ -120,7 +120,7 @@ class OptimConfig(Params):
 
 
 class TrainRecipe(Params):
-    """A training recipe (see README: Train recipe reference)."""
+    """A training recipe (docs/train-eval.md: Train recipe reference)."""
 
     name: str = Field(description="recipe name, recorded in the checkpoints")
     description: str = ""

@@ -34,7 +34,7 @@ def recipe(output: Path, shards: Path, **changes) -> TrainRecipe:
         "name": "train-test",
         "output": str(output),
         "device": "cpu",
-        "cpu_threads": 1,  # robust on shared cores (see README: two threads crawl when others are busy)
+        "cpu_threads": 1,  # robust on shared cores (see docs/benchmarks.md: two threads crawl when others are busy)
         "steps": 40,
         "log_every": 5,
         "checkpoint_every": 20,
