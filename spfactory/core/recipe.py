@@ -57,11 +57,16 @@ def component_union(kinds: str | tuple[str, ...], key: str, only: frozenset[str]
     """A tagged union of the parameter models of every registered component of `kinds`, keyed by `key`;
     with `only`, of those tags alone (importing only their modules)."""
     kinds = (kinds,) if isinstance(kinds, str) else kinds
-    names = None if only is None else {registry.untag(tag_name)[0] for tag_name in only}
-    registered = [item for kind in kinds for item in registry.components(kind, names).items()]
-    selected = [item for item in registered if only is None or item[0] in only]
-    if not selected:  # none of `only` is registered: a union of all, whose errors list the valid ones
-        selected = [item for kind in kinds for item in registry.components(kind).items()]
+
+    def registered(names: set[str] | None = None) -> list[tuple[str, type]]:
+        return [item for kind in kinds for item in registry.components(kind, names).items()]
+
+    if only is None:
+        selected = registered()
+    else:
+        selected = [item for item in registered({registry.untag(t)[0] for t in only}) if item[0] in only]
+        if len(selected) < len(only) or not only:  # a tag not found under its name: look in every module
+            selected = [item for item in registered() if item[0] in only] or registered()  # none: errors list all
     members = []
     for tag_name, cls in selected:
         backend = registry.untag(tag_name)[1]

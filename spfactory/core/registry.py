@@ -8,10 +8,10 @@ has every registered component of that kind as a backend: one stage class, one e
 
 Modules are found through entry points, so the core never imports the layers above it and other
 packages can add their own components the same way: group `spfactory.<kind>` lists the modules
-that register that kind, each under the name of every component it registers, so that looking
-up or validating a recipe imports the modules of the components it names only (a name listed
-nowhere imports the whole group); group `spfactory.components` lists modules of any kind,
-imported with the first kind. Component modules keep their heavy imports (torch, models, the
+that register that kind, each under the name of every component it registers, so that a lookup
+or a recipe's validation imports the modules of the components it names only (and the whole
+group when a name is not found that way); group `spfactory.components` lists modules of any
+kind, imported with the first kind. Component modules keep their heavy imports (torch, models, the
 simulator) inside the functions that use them, so listing and validating components stays fast."""
 
 from __future__ import annotations
@@ -63,8 +63,8 @@ def register(kind: str):
 
 
 def load_components(kind: str, names: Collection[str] | None = None) -> None:
-    """Import the modules that register `kind`s (see the module docstring), or, given `names`, those
-    listed under these names; each group's modules all once a name is not found that way."""
+    """Import the modules listed for `kind` (see the module docstring): all of them, or those listed
+    under `names`."""
     global _loaded, _entry_points
     if not _loaded:
         _entry_points = entry_points()  # one scan of the installed packages for every group
@@ -72,18 +72,12 @@ def load_components(kind: str, names: Collection[str] | None = None) -> None:
         for entry in _entry_points.select(group=ANY_KIND_GROUP):
             entry.load()
         _loaded = True
-    if kind in _loaded_kinds:
-        return
-    entries = _entry_points.select(group=f"spfactory.{kind}")
-    if names is not None:
-        for entry in entries:
-            if entry.name in names:
+    if kind not in _loaded_kinds:
+        for entry in _entry_points.select(group=f"spfactory.{kind}"):
+            if names is None or entry.name in names:
                 entry.load()
-        if set(names) <= {cls.name for cls in _registry[kind].values()}:
-            return
-    for entry in entries:
-        entry.load()
-    _loaded_kinds.add(kind)
+        if names is None:
+            _loaded_kinds.add(kind)
 
 
 def components(kind: str, names: Collection[str] | None = None) -> dict[str, type]:
@@ -108,7 +102,9 @@ def lookup(kind: str, name: str, backend: str | None = None) -> type:
     named = components(kind, {name})
     if key in named:
         return named[key]
-    known = components(kind)
+    known = components(kind)  # a module listed under another name may register it
+    if key in known:
+        return known[key]
     backends = sorted(b for n, b in map(untag, known) if n == name and b)
     if backends:
         problem = f"has no backend {backend!r}" if backend else "needs a `backend`"
