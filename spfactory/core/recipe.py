@@ -102,7 +102,7 @@ def recipe_model(sources: frozenset[str] | None = None, stages: frozenset[str] |
     return create_model(
         "Recipe",
         __base__=Params,
-        __doc__="An spfactory recipe (see README: Recipe reference).",
+        __doc__="An spfactory recipe (docs/recipes.md: Recipe reference).",
         name=(str, Field(description="recipe name, recorded in every sample's provenance")),
         description=(str, ""),
         seed=(int, Field(0, description="all randomness derives from this")),
