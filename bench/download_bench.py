@@ -62,7 +62,7 @@ MIX = (
 )
 VALID = frozenset({"img", "cmyk", "gray16", "rgba", "exif"})
 STALL_S = 30.0
-CORRUPT_MEAN_DIFF = 8.0  # JPEG in and out leaves ~1-2 grey levels of mean difference; another picture ~60
+CORRUPT_MEAN_DIFF = 8.0  # JPEG in and out leaves ~2 grey levels of mean difference; another picture >= 25
 
 OURS = """
 import json, sys
