@@ -3,10 +3,10 @@
 Backends: every registered detector (spfactory.vision.detectors: `owlv2`, `owlvit` and
 `grounding-dino`, open-vocabulary detectors from transformers, prompted with vocabulary.PROMPTS)
 and `coco` (no weights: the source's ground-truth boxes; its own stage class, since it reads the
-source's annotations, not the image).
-Every backend then keeps, per category, the best boxes: overlapping boxes of clustered things
-(books) merge into one, other overlapping boxes go through non-maximum suppression, and at most
-`max_per_category` remain (the paper's code: 4). An image with none is rejected.
+source's annotations, not the image). Every backend then keeps, per category, the best boxes:
+overlapping boxes of clustered things (books) merge into one, other overlapping boxes go through
+non-maximum suppression, and at most `max_per_category` remain (the paper's code: 4). An image
+with none is rejected.
 
 The detectors themselves are in spfactory.vision.detectors; the stage base here is shared with
 the `verify` stage, which re-detects on the inpainted image."""
@@ -14,7 +14,7 @@ the `verify` stage, which re-detects on the inpainted image."""
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar
 
 import numpy as np
 from pydantic import Field, create_model
@@ -100,15 +100,6 @@ class DetectParams(ModelParams):
     max_per_category: int = Field(4, ge=1, description="keep at most this many boxes per category (the best)")
 
 
-P = TypeVar("P", bound=type[Params])
-
-
-def with_default_model(params: P, detector: type[Detector]) -> P:
-    """`params` with `model` defaulting to the detector's standard checkpoint on the hub."""
-    model = (str, Field(detector.default_model, description=MODEL_HELP))
-    return create_model(params.__name__, __base__=params, __doc__=params.__doc__, model=model)
-
-
 def image_problem(image: Any, name: str) -> str | None:
     """Why `image` (files[name]) is not an RGB picture the models can read, or None."""
     if image is None:
@@ -130,7 +121,9 @@ class DetectorStage(Stage):
 
     @classmethod
     def params_for(cls, backend: type[Detector]) -> type[Params]:
-        return with_default_model(cls.Params, backend)
+        """The stage's parameters, with `model` defaulting to the detector's standard checkpoint."""
+        model = (str, Field(backend.default_model, description=MODEL_HELP))
+        return create_model(cls.Params.__name__, __base__=cls.Params, __doc__=cls.Params.__doc__, model=model)
 
     def __init__(self, params, recipe):
         super().__init__(params, recipe)
