@@ -135,7 +135,7 @@ def selection_vs_duckdb(path: Path) -> dict:
     ours, theirs, counts = [], [], {}
     for _ in range(3):
         start = time.perf_counter()
-        counts["ours"] = sum(len(source.select(piece)) for piece in pieces)
+        counts["ours"] = sum(len(source.select(piece)[0]) for piece in pieces)
         ours.append(time.perf_counter() - start)
         start = time.perf_counter()
         counts["duckdb"] = len(connection.sql(sql, params=[pattern]).to_arrow_table())

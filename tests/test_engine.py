@@ -377,3 +377,34 @@ def test_a_worker_that_dies_takes_only_its_task_which_is_tried_again_then_failed
     lost = {f"synthetic{i:08d}" for i in range(15, 30)}
     assert sample_digest(output) == {k: v for k, v in sample_digest(synthetic_run).items() if k not in lost}
     assert not manifest(output)["complete"] and not task_marker(output, "train-000001").exists()
+
+
+def test_the_progress_bar_counts_each_tasks_size_which_its_total_is_made_of(tmp_path):
+    from spfactory.core.engine import Pipeline
+    from spfactory.core.executors import BuildWork, LocalExecutor, progress_bar
+    from spfactory.core.recipe import validate_recipe
+    from tests.photos.test_laion import write_parts
+
+    def counts(recipe, output) -> tuple[list[int], list[int]]:
+        """Each task's size, and the bar's count after each task."""
+        pipeline = Pipeline(recipe)
+        tasks = pipeline.plan()
+        with progress_bar("t", tasks, [], "item", progress=True) as bar:
+            after = [bar.n for _ in LocalExecutor(1).run(BuildWork(pipeline, output), tasks, bar)]
+            assert bar.total == sum(t.size for t in tasks)
+        return [t.size for t in tasks], after
+
+    assert counts(synthetic_recipe(tmp_path / "synthetic"), tmp_path / "synthetic") == ([15] * 4, [15, 30, 45, 60])
+    # laion_parquet: a task is one piece of metadata rows; its source yields only the rows it selects
+    rows = [(f"http://127.0.0.1:9/{i}.jpg", "kitchen" if i % 2 else "garden", 640, 480) for i in range(10)]
+    source = {"kind": "laion_parquet", "path": write_parts(tmp_path / "meta", rows, parts=1, row_group_size=3)}
+    recipe = validate_recipe(
+        {
+            "name": "t",
+            "output": str(tmp_path / "laion"),
+            "categories": ["vase"],
+            "source": {**source, "queries": ["kitchen"], "items_per_task": 3},
+            "stages": [{"stage": "download", "allow_private_addresses": True, "retries": 0, "retry_pass": False}],
+        }
+    )
+    assert counts(recipe, tmp_path / "laion") == ([3, 3, 3, 1], [3, 6, 9, 10])

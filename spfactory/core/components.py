@@ -35,6 +35,12 @@ class Task:
     split: str
     items: list[Any]  # JSON-serialisable descriptions of the input, read by the source
     seed: int = 0
+    # what the progress bar counts for the task, in the units the source reads (laion_parquet: metadata rows)
+    size: int | None = None  # None: len(items)
+
+    def __post_init__(self):
+        if self.size is None:
+            self.size = len(self.items)
 
 
 class Source:
@@ -51,6 +57,8 @@ class Source:
         raise NotImplementedError
 
     def read(self, task: Task) -> Iterator[Any]:
+        """The task's items for the stages; a `Reject` among them (a damaged part of the input) is recorded
+        under the stage "source" and the task goes on."""
         yield from task.items
 
 

@@ -146,7 +146,8 @@ def stage_labels(stages: list[Stage]) -> list[str]:
 def run_task(
     pipeline: Pipeline, task: Task, output: Path, on_items: Callable[[int], None] = lambda n: None
 ) -> TaskResult:
-    """Run one task from scratch and write its shards and marker. Safe to repeat."""
+    """Run one task from scratch and write its shards and marker. Safe to repeat. `on_items` is told of
+    each item the source reads (the executor's progress bar)."""
     start = time.perf_counter()
     output = Path(output)
     for stale in (output / "shards").glob(f"{task.id}-*.tar*"):
@@ -157,8 +158,13 @@ def run_task(
 
     def counted_source():
         for item in pipeline.source.read(task):
-            stats["source"].items_out += 1
             on_items(1)
+            if isinstance(item, Reject):  # a damaged part of the input: recorded, and the task goes on
+                item.stage = item.stage or "source"
+                rejects.append(asdict(item))
+                stats["source"].rejected += 1
+                continue
+            stats["source"].items_out += 1
             yield item
 
     labels = stage_labels(pipeline.stages)

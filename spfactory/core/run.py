@@ -7,7 +7,7 @@ from pathlib import Path
 
 from spfactory.core.components import Task
 from spfactory.core.engine import Pipeline
-from spfactory.core.executors import executor_for
+from spfactory.core.executors import BuildWork, executor_for, progress_bar
 from spfactory.core.output import claim_output, finalize, finished_results
 
 
@@ -28,7 +28,12 @@ def _run_tasks(recipe, pipeline: Pipeline, tasks: list[Task], output: Path, prog
     pending = [t for t in tasks if t.id not in results]
     for leftover in (output / "shards").glob("*.tmp"):
         leftover.unlink()  # partial tars of a killed run: their tasks are pending again
-    executor = executor_for(recipe.executor)
-    for result in executor.run(recipe, pending, output, progress=progress, skipped=len(results)):
-        results[result.task] = result
+    if pending:
+        done = [t for t in tasks if t.id in results]
+        with progress_bar(recipe.name, tasks, done, "item", progress) as bar:
+            samples = sum(r.samples for r in results.values())
+            for _, result in executor_for(recipe.executor).run(BuildWork(pipeline, output), pending, bar):
+                results[result.task] = result
+                samples += result.samples
+                bar.set_postfix(samples=samples, refresh=False)
     return finalize(output, recipe, tasks, results, ran=len(pending))

@@ -20,9 +20,9 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from spfactory.core.components import Task, chunk_tasks
-from spfactory.core.errors import UserError
 from spfactory.core.recipe import Params, RecipeError
 from spfactory.core.registry import register
+from spfactory.core.sample import Reject
 from spfactory.photos.sources import SplitParams, UrlSource, new_sample
 
 if TYPE_CHECKING:  # pyarrow takes a quarter of a second to import: only reading parquet needs it
@@ -111,7 +111,10 @@ class LaionParquet(UrlSource):
     Params = LaionParams
 
     def plan(self) -> list[Task]:
-        return chunk_tasks(self.pieces(), 1, self.params.val_fraction)
+        tasks = chunk_tasks(self.pieces(), 1, self.params.val_fraction)
+        for task in tasks:
+            task.size = task.items[0]["rows"]  # the progress bar counts metadata rows
+        return tasks
 
     def pieces(self) -> list[dict]:
         """The pieces to read, in file order: {"file", "row_groups": [first, stop), "first_row", "rows"
@@ -166,45 +169,43 @@ class LaionParquet(UrlSource):
             )
 
     def read(self, task: Task) -> Iterator:
-        import pyarrow as pa
-
         for piece in task.items:
-            try:
-                rows = self.select(piece)
-            except (pa.ArrowException, OSError) as error:  # the engine takes no rejects from sources yet
-                raise MetadataError(
-                    f"{unreadable(piece, error)}. Replace the damaged part, or move it out of `path`; "
-                    "`spfactory query` records such parts as rejects and goes on"
-                ) from None
+            rows, damaged = self.select(piece)
+            for groups, reason in damaged:  # damaged after planning: the rest of the piece goes on
+                yield Reject(piece["file"], reason, {"file": piece["file"], "row_groups": groups}, stage="source")
             for row in rows.to_pylist():
                 extra = {name: row[name] for name in ("caption", SIMILARITY) if row[name] is not None}
                 if row["width"] and row["height"]:
                     extra["listed_size"] = [row["width"], row["height"]]
                 yield new_sample("url", row["url"], **extra)
 
-    def select(self, piece: dict) -> pa.Table:
-        """The piece's selected rows, each URL once: its first row in the piece."""
-        return first_of_each_url(self.matching(piece))
+    def select(self, piece: dict) -> tuple[pa.Table, list[tuple[list[int], str]]]:
+        """The piece's selected rows, each URL once (its first row in the piece), and its damaged row groups."""
+        rows, damaged = self.matching(piece)
+        return first_of_each_url(rows), damaged
 
-    def matching(self, piece: dict) -> pa.Table:
-        """The piece's rows the query selects (`row_schema()`; `row` is the row number in its file)."""
+    def matching(self, piece: dict) -> tuple[pa.Table, list[tuple[list[int], str]]]:
+        """The piece's rows the query selects (`row_schema()`; `row` is the row number in its file), and the
+        row groups that could not be read: ([first, stop), why) each, their rows left out."""
         import pyarrow as pa
         import pyarrow.compute as pc
         import pyarrow.parquet as pq
 
         p = self.params
-        parquet = pq.ParquetFile(piece["file"])
+        first, stop = piece["row_groups"]
+        try:
+            parquet = pq.ParquetFile(piece["file"])
+        except (pa.ArrowException, OSError) as error:  # its footer was readable at planning
+            return row_schema().empty_table(), [([first, stop], unreadable(piece["file"], first, stop, error))]
         present = parquet.schema_arrow.names
         names = {p.url_column: "url", p.caption_column: "caption", p.width_column: "width", p.height_column: "height"}
         columns = [c for c in dict.fromkeys([*names, SIMILARITY]) if c in present]
         knn_rows_, knn_sims = (np.array(v) for v in zip(*piece["knn"])) if piece["knn"] else (np.zeros(0),) * 2
         caption_filter = self._caption_filter() if piece["take"] == "captions" else None
         limits = [(c, m) for c, m in ((p.width_column, p.min_width), (p.height_column, p.min_height)) if m is not None]
-        kept, offset, left = [], piece["first_row"], piece["rows"]
-        batches = parquet.iter_batches(_ROWS_PER_READ, row_groups=range(*piece["row_groups"]), columns=columns)
-        for batch in batches:
-            batch = batch.slice(0, left)
-            left -= len(batch)
+
+        def match(batch: pa.RecordBatch, offset: int) -> pa.Table:
+            """The selected rows of a batch whose first row is row `offset` of the file."""
             near = np.zeros(len(batch), bool)
             similarity = np.full(len(batch), np.nan)
             lo, hi = np.searchsorted(knn_rows_, [offset, offset + len(batch)])
@@ -227,11 +228,27 @@ class LaionParquet(UrlSource):
                 if pa.types.is_floating(out[size].type):
                     whole = pc.round(out[size])
                     out[size] = pc.if_else(pc.is_finite(whole), whole, pa.scalar(None, whole.type))
-            kept.append(pa.table({**out, SIMILARITY: sims, "row": rows}).cast(row_schema()))
-            offset += len(batch)
+            return pa.table({**out, SIMILARITY: sims, "row": rows}).cast(row_schema())
+
+        kept, damaged, offset, left = [], [], piece["first_row"], piece["rows"]
+        for group in range(first, stop):  # a row group at a time: a damaged one costs its own rows only
             if left == 0:
                 break
-        return pa.concat_tables(kept) if kept else row_schema().empty_table()
+            rows = min(parquet.metadata.row_group(group).num_rows, left)
+            try:
+                batches = parquet.iter_batches(_ROWS_PER_READ, row_groups=[group], columns=columns)
+                selected, start = [], offset
+                for batch in batches:
+                    batch = batch.slice(0, offset + rows - start)
+                    selected.append(match(batch, start))
+                    start += len(batch)
+                    if start == offset + rows:
+                        break
+                kept += selected
+            except (pa.ArrowException, OSError) as error:
+                damaged.append(([group, group + 1], unreadable(piece["file"], group, group + 1, error)))
+            offset, left = offset + rows, left - rows
+        return (pa.concat_tables(kept) if kept else row_schema().empty_table()), damaged
 
     def caption_pattern(self) -> str | None:
         """The RE2 expression (matched in any case) a caption must match; None: every caption."""
@@ -267,14 +284,10 @@ class LaionParquet(UrlSource):
             keep(pa.record_batch({self.params.caption_column: pa.array([""])}))
 
 
-class MetadataError(UserError, RuntimeError):
-    """A metadata part that cannot be read while a task runs (its footer was readable at planning)."""
-
-
-def unreadable(piece: dict, error: Exception) -> str:
-    """Why a piece could not be read, on one line (Arrow's messages span several)."""
-    first, stop = piece["row_groups"]
-    return f"cannot read {piece['file']} row groups {first}-{stop - 1}: {' '.join(str(error).split()).rstrip('.')}"
+def unreadable(file: str, first: int, stop: int, error: Exception) -> str:
+    """Why row groups [first, stop) of a file could not be read, on one line (Arrow's messages span several)."""
+    groups = f"row group {first}" if stop == first + 1 else f"row groups {first}-{stop - 1}"
+    return f"cannot read {file} {groups}: {' '.join(str(error).split()).rstrip('.')}"
 
 
 def row_schema() -> pa.Schema:

@@ -93,6 +93,7 @@ def test_tasks_are_row_group_ranges_from_the_footers(tmp_path):
     ]
     assert [t.items[0]["row_groups"] for t in tasks] == [[0, 2], [2, 4], [4, 5]]
     assert [(t.items[0]["first_row"], t.items[0]["rows"]) for t in tasks] == [(0, 4), (4, 4), (8, 2)]
+    assert [t.size for t in tasks] == [4, 4, 2]  # the progress bar counts metadata rows
     assert [s.meta["source"]["uri"] for s in source.read(tasks[2])] == ["http://b/8.jpg", "http://b/9.jpg"]
     assert [[len(t.items[0]["knn"])] for t in tasks] == [[0]] * 3
     assert laion(path=path, items_per_task=3).plan()[0].items == tasks[0].items  # the same plan again: resumable
@@ -104,7 +105,9 @@ def test_items_and_samples(tmp_path):
     path = write_parts(tmp_path / "meta", ROWS, parts=1)
     source = laion(path=path)
     [task] = source.plan()
-    rows = source.select(task.items[0]).to_pylist()
+    selected, damaged = source.select(task.items[0])
+    rows = selected.to_pylist()
+    assert damaged == []
     assert rows[0] == {
         "url": "http://a/0.jpg",
         "caption": "Cozy LIVING   room with a sofa",
@@ -149,7 +152,7 @@ def test_sizes_listed_as_floats_and_missing_columns_read_as_one_schema(tmp_path)
     )
     source = laion(path=str(folder), queries=[], width_column="WIDTH")
     [task] = source.plan()
-    rows = source.select(task.items[0])
+    rows, _ = source.select(task.items[0])
     assert rows.schema == laion_module.row_schema()  # no caption or height column: nulls of the same types
     assert rows.column("width").to_pylist() == [640, None]
     assert [s.meta["extra"] for s in source.read(task)] == [{}, {}]

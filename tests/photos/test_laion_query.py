@@ -13,8 +13,9 @@ from spfactory.cli import app
 from spfactory.core.output import STATE_DIR, OutputConflict
 from spfactory.core.recipe import RecipeError
 from spfactory.photos import query as query_module
-from spfactory.photos.laion import LaionParquet, MetadataError, parquet_files
+from spfactory.photos.laion import LaionParquet, parquet_files
 from spfactory.photos.query import run_query
+from tests.photos.conftest import run_build
 from tests.photos.test_laion import ROWS, knn_files, recipe_with, write_parts
 
 
@@ -102,23 +103,51 @@ def test_interrupted_query_resumes_with_nothing_lost_or_duplicated(tmp_path, mon
     assert {r["url"] for r in read_output(out)} == {u for u, c, _, _ in many_rows() if c == "garden"}
 
 
-def test_a_damaged_part_is_a_reject_and_the_query_goes_on(tmp_path):
-    path = write_parts(tmp_path / "meta", ROWS, row_group_size=4)
+def damage_row_group(file, group: int) -> None:
+    """Zero the bytes of one row group's column chunks, keeping the footer: the plan reads it, the task fails."""
+    chunks = pq.read_metadata(file).row_group(group)
+    data = bytearray(file.read_bytes())
+    for c in range(chunks.num_columns):
+        column = chunks.column(c)
+        start = min(o for o in (column.dictionary_page_offset, column.data_page_offset) if o is not None)
+        data[start : start + column.total_compressed_size] = bytes(column.total_compressed_size)
+    file.write_bytes(bytes(data))
+
+
+def test_a_damaged_row_group_is_a_reject_and_the_rest_goes_on(tmp_path):
+    path = write_parts(tmp_path / "meta", ROWS, row_group_size=2)  # 2 files of 2 row groups, one piece each
     damaged = tmp_path / "meta" / "part-00001.parquet"
-    data = bytearray(damaged.read_bytes())
-    footer = int.from_bytes(data[-8:-4], "little")  # keep the footer: the plan reads it, the task fails
-    data[4 : len(data) - footer - 8] = bytes(len(data) - footer - 12)
-    damaged.write_bytes(bytes(data))
-    summary = run_query(recipe_with(path=path), tmp_path / "urls", progress=False)
+    damage_row_group(damaged, 0)  # rows 4-5: a/4 (kitchenette: no match) and a row with no url
+    recipe = recipe_with(path=path, items_per_task=4)
+    summary = run_query(recipe, tmp_path / "urls", progress=False)
     [reject] = [json.loads(line) for line in (tmp_path / "urls" / "rejects.jsonl").read_text().splitlines()]
-    assert reject["stage"] == "query" and reject["reason"].startswith(f"cannot read {damaged} row groups 0-0: ")
-    assert summary["rejected"] == 1 and [r["url"] for r in read_output(tmp_path / "urls")] == [
-        "http://a/0.jpg",
-        "http://a/2.jpg",
+    assert reject["stage"] == "query" and reject["reason"].startswith(f"cannot read {damaged} row group 0: ")
+    # row group 1 of the damaged file was still read: a/7 selected, a/0 again a duplicate
+    assert [r["url"] for r in read_output(tmp_path / "urls")] == ["http://a/0.jpg", "http://a/2.jpg", "http://a/7.jpg"]
+    assert summary["rejected"] == 1 and summary["duplicates"] == 1
+
+    # a build: the damaged row group is the source's reject, the rest of its task goes on to the stages
+    refused = "http://127.0.0.1:9"  # nothing listens on port 9: every download fails at once, with a reason
+    rows = [(url and url.replace("http://a", refused), *rest) for url, *rest in ROWS]
+    path = write_parts(tmp_path / "local", rows, row_group_size=2)
+    damaged = tmp_path / "local" / "part-00001.parquet"
+    damage_row_group(damaged, 0)
+    download = {"stage": "download", "allow_private_addresses": True, "retries": 0, "retry_pass": False}
+    source = {"kind": "laion_parquet", "path": path, "items_per_task": 4, "val_fraction": 0}
+    run = run_build(tmp_path / "build", source, [download])
+    assert run.stats["tasks"] == {"planned": 2, "finished": 2, "ran": 2, "failed": 0}
+    by_stage = {}
+    for r in run.rejects:
+        by_stage.setdefault(r["stage"], []).append(r)
+    [from_source] = by_stage.pop("source")
+    assert from_source["task"] == "train-000001" and from_source["key"] == str(damaged)
+    assert from_source["reason"].startswith(f"cannot read {damaged} row group 0: ")
+    assert from_source["detail"] == {"file": str(damaged), "row_groups": [0, 1]}
+    assert sorted(r["detail"]["url"] for r in by_stage.pop("download")) == [
+        f"{refused}/{i}.jpg"
+        for i in (0, 0, 2, 7)  # a/0 is in both pieces: a build dedupes within a piece
     ]
-    source = LaionParquet(recipe_with(path=path).source, None)
-    with pytest.raises(MetadataError, match=f"cannot read {damaged} row groups 0-0: .*Replace the damaged part"):
-        list(source.read(source.plan()[1]))  # a build: the task ends with the reason (no crash, no silent loss)
+    assert by_stage == {} and run.stats["stages"]["source"]["rejected"] == 1
 
 
 @pytest.mark.slow
