@@ -17,8 +17,14 @@ Backends: every registered inpainter (spfactory.vision.inpainters: opencv, cv2.i
 weights; lama, big-lama TorchScript; sd, diffusers), with its parameters before the stage's, and
 mixture (per sample, one of several configured backends, by weight, drawn from the sample key
 and the recipe seed). Whatever the backend, the output is composited: pixels outside the hole
-are the original's, bit for bit. Stable Diffusion's noise is seeded from the task seed and the
-sample key.
+(and its feather band) are the original's, bit for bit. Stable Diffusion's noise is seeded from
+the task seed and the sample key.
+
+Against the inpainting shortcut (a model that learns where the fill is instead of where objects
+belong; `spfactory audit` measures it): `decoys: k` also fills k regions the shape of a removed
+object where no object of the image is, so a filled patch is not the answer; they are recorded in
+meta["extra"]["decoys"] ({"bbox", "mask"}) and are not targets. `feather: f` fills f pixels
+more around the hole and blends the fill into the picture over that band (no hard seam).
 
 Each output records in meta["extra"]: "image_key" (the input image), "removed" ({"targets",
 "distractors"}: indices into the image's objects), "inpaint_backend" (and, for a mixture,
@@ -36,7 +42,7 @@ from pydantic import Discriminator, Field, Tag, create_model
 
 from spfactory.core import registry
 from spfactory.core.components import Resources, Stage, Task, derive_seed
-from spfactory.core.masks import decode_rle
+from spfactory.core.masks import decode_rle, encode_rle, mask_bbox
 from spfactory.core.recipe import Params
 from spfactory.core.registry import register, tag
 from spfactory.core.sample import Reject, Sample, hashed_key
@@ -50,6 +56,16 @@ class FanOutParams(Params):
         le=1,
         description="probability that an image also gives a sample with a same-category pair plus 1-2 "
         "distractors removed; null: single objects only",
+    )
+    decoys: int = Field(
+        0,
+        ge=0,
+        le=8,
+        description="decoy holes per output sample: regions the shape of a removed object, placed where no object "
+        "is and filled too, recorded in meta['extra']['decoys'] (not targets)",
+    )
+    feather: int = Field(
+        0, ge=0, le=64, description="pixels around the hole that are filled too and blended into the picture (0: none)"
     )
 
 
@@ -204,18 +220,34 @@ class Inpaint(Stage):
         for removal in removals:
             by_inpainter.setdefault(self.choose(removal.key), []).append(removal)
         outputs: dict[str, Sample | Reject] = {}
+        occupied = _occupied(sample.meta["objects"], masks, image.shape[:2])
         for choice, chosen in by_inpainter.items():
-            holes = [np.logical_or.reduce([masks[i] for i in r.targets + r.distractors]) for r in chosen]
+            decoys = [self._decoys(r, masks, occupied) for r in chosen]
+            holes = [
+                np.logical_or.reduce([masks[i] for i in r.targets + r.distractors] + d) for r, d in zip(chosen, decoys)
+            ]
+            weights = [blend_weights(hole, self.params.feather) for hole in holes]
             seeds = [derive_seed(task.seed, "inpaint", r.key) for r in chosen]
-            filled = self.inpainters[choice].inpaint(image, holes, seeds)
-            for removal, hole, result in zip(chosen, holes, filled):
+            filled = self.inpainters[choice].inpaint(image, [w > 0 for w in weights], seeds)
+            for removal, placed, weight, result in zip(chosen, decoys, weights, filled):
                 if isinstance(result, Failed):
                     outputs[removal.key] = Reject(removal.key, result.reason, {"image_key": sample.key})
                 else:
-                    outputs[removal.key] = self._output(sample, removal, composite(image, result, hole), choice)
+                    inpainted = composite(image, result, weight)
+                    outputs[removal.key] = self._output(sample, removal, inpainted, choice, placed)
         yield from (outputs[removal.key] for removal in removals)  # in object order, whichever backend
 
-    def _output(self, sample: Sample, removal: Removal, inpainted: np.ndarray, choice: int) -> Sample:
+    def _decoys(self, removal: Removal, masks: dict[int, np.ndarray], occupied: np.ndarray) -> list[np.ndarray]:
+        """`decoys` regions the shape of the removal's targets (in turn), where no object is."""
+        if not self.params.decoys:
+            return []
+        rng = np.random.default_rng(derive_seed(self.recipe.seed, "inpaint-decoys", removal.key))
+        shapes = [masks[removal.targets[k % len(removal.targets)]] for k in range(self.params.decoys)]
+        return place_decoys(shapes, occupied, rng)
+
+    def _output(
+        self, sample: Sample, removal: Removal, inpainted: np.ndarray, choice: int, decoys: list[np.ndarray]
+    ) -> Sample:
         meta = copy.deepcopy(sample.meta)  # later stages annotate objects in place: no sharing
         objects = meta["objects"]
         meta["key"] = removal.key
@@ -228,6 +260,8 @@ class Inpaint(Stage):
         )
         if removal.distractors:
             extra["distractors"] = [objects[i] for i in removal.distractors]
+        if decoys:
+            extra["decoys"] = [{"bbox": mask_bbox(d), "mask": encode_rle(d)} for d in decoys]
         return Sample(removal.key, meta, {**sample.files, "jpg": inpainted})
 
     def _backend_record(self, choice: int) -> dict:
@@ -238,11 +272,66 @@ def hashed_object_key(image_key: str, *parts: object) -> str:
     return hashed_key(image_key, "obj", *parts)
 
 
-def composite(original: np.ndarray, inpainted: np.ndarray, hole: np.ndarray) -> np.ndarray:
-    """mask * inpainted + (1 - mask) * original, with a binary mask: outside the hole, the original's pixels."""
+def composite(original: np.ndarray, inpainted: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """weight * inpainted + (1 - weight) * original; where the weight is 0, the original's pixels exactly
+    (a boolean hole: a hard edge)."""
     if inpainted.shape != original.shape:
         raise ValueError(f"the inpainter returned shape {inpainted.shape} for an image of shape {original.shape}")
-    return np.where(hole[..., None], inpainted, original)
+    if weight.dtype == bool:
+        return np.where(weight[..., None], inpainted, original)
+    blended = weight[..., None] * inpainted + (1 - weight[..., None]) * original
+    return np.where(weight[..., None] > 0, np.rint(blended), original).astype(original.dtype)
+
+
+def blend_weights(hole: np.ndarray, feather: int) -> np.ndarray:
+    """The fill's weight per pixel: the hole itself (feather 0), or 1 in the hole falling linearly to 0
+    at `feather` pixels from it."""
+    if not feather:
+        return hole
+    import cv2
+
+    distance = cv2.distanceTransform((~hole).astype(np.uint8), cv2.DIST_L2, 5)
+    return np.clip(1 - distance / (feather + 1), 0, 1).astype(np.float32)
+
+
+DECOY_MARGIN = 3  # pixels between a decoy and any object or other decoy
+
+
+def place_decoys(shapes: list[np.ndarray], occupied: np.ndarray, rng: np.random.Generator, tries: int = 64) -> list:
+    """Each shape (a mask) moved to a random place at least DECOY_MARGIN pixels from anything `occupied`
+    and from the other decoys (a fill beside an object would smear it); a shape that finds no such place
+    in `tries` draws is left out."""
+    import cv2
+
+    size = 2 * DECOY_MARGIN + 1
+    taken = cv2.dilate(occupied.astype(np.uint8), np.ones((size, size), np.uint8)).astype(bool)
+    placed = []
+    for shape in shapes:
+        rows, cols = np.nonzero(shape)
+        crop = shape[rows.min() : rows.max() + 1, cols.min() : cols.max() + 1]
+        free_rows, free_cols = taken.shape[0] - crop.shape[0] + 1, taken.shape[1] - crop.shape[1] + 1
+        for _ in range(tries if free_rows > 0 and free_cols > 0 else 0):
+            top, left = int(rng.integers(free_rows)), int(rng.integers(free_cols))
+            window = taken[top : top + crop.shape[0], left : left + crop.shape[1]]
+            if not (window & crop).any():
+                decoy = np.zeros_like(taken)
+                decoy[top : top + crop.shape[0], left : left + crop.shape[1]] = crop
+                placed.append(decoy)
+                taken |= cv2.dilate(decoy.astype(np.uint8), np.ones((size, size), np.uint8)).astype(bool)
+                break
+    return placed
+
+
+def _occupied(objects: list[dict], masks: dict[int, np.ndarray], shape: tuple[int, int]) -> np.ndarray:
+    """Where the image's objects are: their masks, or the box of one whose mask is unusable."""
+    occupied = np.zeros(shape, bool)
+    for index, obj in enumerate(objects):
+        if index in masks:
+            occupied |= masks[index]
+        elif len(obj.get("bbox") or []) == 4:
+            x0, y0, x1, y1 = (max(int(round(v)), 0) for v in obj["bbox"])
+            occupied[y0:y1, x0:x1] = True
+    return occupied
 
 
 def _object_mask(obj: dict, shape: tuple[int, int]) -> tuple[np.ndarray | None, str | None]:

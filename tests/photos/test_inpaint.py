@@ -14,12 +14,13 @@ from spfactory.core import recipe as recipe_module
 from spfactory.core import registry
 from spfactory.core.components import Source, StageCheckError, Task
 from spfactory.core.engine import Pipeline
-from spfactory.core.masks import encode_rle, mask_bbox
+from spfactory.core.masks import decode_rle, encode_rle, mask_bbox
 from spfactory.core.recipe import Params, RecipeError, validate_recipe
 from spfactory.core.run import run_recipe
 from spfactory.core.sample import Reject, Sample, hashed_key
 from spfactory.data import SPDataset
-from spfactory.photos.inpaint import composite, hashed_object_key
+from spfactory.photos.inpaint import DECOY_MARGIN, blend_weights, composite, hashed_object_key
+from spfactory.photos.segment import dilate
 from spfactory.vision.inpainters import diffusion_size, pad_to_multiple
 from tests.photos.tiny_models import sd_inpaint_pipeline
 
@@ -279,6 +280,72 @@ def test_multi_object_samples_come_at_the_configured_rate_and_need_a_pair_and_a_
     no_distractor = SCENE[:2]  # two vases, nothing else
     always = make_stage({"backend": "opencv", "multi_object": 1.0})
     assert len(run(always, [scene_sample("x", no_pair), scene_sample("y", no_distractor)])) == 4
+
+
+# ---- mitigations of the inpainting shortcut ------------------------------------------------
+
+DECOY_SCENE = [  # a vase and a book on a 40 x 48 background; the laptop's mask is empty (no box either)
+    ("vase", rectangle(4, 4, 12, 10, shape=(40, 48)), (220, 30, 30)),
+    ("book", rectangle(24, 32, 32, 42, shape=(40, 48)), (250, 250, 20)),
+    ("laptop", np.zeros((40, 48), bool), (0, 0, 0)),
+]
+
+
+def test_decoy_holes_have_the_object_shape_keep_off_every_object_are_recorded_and_are_not_targets():
+    stage = make_stage({"backend": "opencv", "radius": 2, "decoys": 2})
+    results = run(stage, [scene_sample(f"room{i}", DECOY_SCENE) for i in range(20)])
+    outputs = samples_of(results)
+    assert len(outputs) == 40  # 2 usable objects per image; the empty mask is a reject as before
+    objects = np.logical_or.reduce([mask for _, mask, _ in DECOY_SCENE])
+    for output in outputs:
+        (target,) = output.meta["objects"]  # the SP target is the removed object alone
+        target_mask = decode_rle(target["mask"])
+        decoys = [decode_rle(d["mask"]) for d in output.meta["extra"]["decoys"]]
+        assert len(decoys) == 2
+        hole = target_mask | np.logical_or.reduce(decoys)
+        assert outside_is_original(output, hole)
+        for decoy, record in zip(decoys, output.meta["extra"]["decoys"]):
+            assert decoy.sum() == target_mask.sum()  # the removed object's shape, moved
+            assert not (decoy & objects).any()  # never over an object of the image
+            assert record["bbox"] == mask_bbox(decoy)
+            assert not (dilate(decoy, 2 * DECOY_MARGIN + 1) & objects).any()  # nor beside one
+            # filled like the object's hole: the background
+            assert np.abs(output.files["jpg"][decoy].astype(int) - BACKGROUND).max() <= FILL_TOLERANCE
+        for a, b in [(a, b) for i, a in enumerate(decoys) for b in decoys[i + 1 :]]:
+            assert not (dilate(a, 2 * DECOY_MARGIN + 1) & b).any()  # decoys keep apart too
+    again = samples_of(
+        run(make_stage({"backend": "opencv", "radius": 2, "decoys": 2}), [scene_sample("room0", DECOY_SCENE)])
+    )
+    assert again[0].meta["extra"]["decoys"] == outputs[0].meta["extra"]["decoys"]  # drawn from key and seed
+    places = {json.dumps(o.meta["extra"]["decoys"][0]["bbox"]) for o in outputs}
+    assert len(places) > 10  # and they move from image to image
+
+
+def test_a_decoy_that_cannot_fit_is_left_out():
+    full = [("vase", rectangle(0, 0, 30, 30, shape=(32, 32)), (220, 30, 30))]  # no room for a second one
+    (output,) = run(make_stage({"backend": "opencv", "decoys": 2}), [scene_sample("big", full)])
+    assert "decoys" not in output.meta["extra"]
+    assert outside_is_original(output, full[0][1])
+
+
+def test_feathering_blends_the_fill_over_a_band_and_keeps_the_picture_beyond_it():
+    hole = rectangle(10, 10, 20, 20, shape=(30, 30))
+    weights = blend_weights(hole, 4)
+    assert (weights[hole] == 1).all()
+    assert weights[10, 20] == pytest.approx(0.8) and weights[10, 23] == pytest.approx(0.2)  # the hole ends at 19
+    assert (weights[10, 24:] == 0).all() and (weights[:6] == 0).all()
+    assert blend_weights(hole, 0) is hole  # no feather: the boolean hole, a hard edge
+    original = np.zeros((30, 30, 3), np.uint8)
+    filled = np.full((30, 30, 3), 100, np.uint8)
+    out = composite(original, filled, weights)
+    assert (out[hole] == 100).all() and out[10, 20, 0] == 80 and out[10, 23, 0] == 20
+    assert np.array_equal(out[weights == 0], original[weights == 0])
+    stage = make_stage({"backend": "opencv", "radius": 3, "feather": 3})
+    scene = [("vase", rectangle(10, 12, 24, 26), (220, 30, 30))]
+    (output,) = run(stage, [scene_sample("flat", scene)])
+    band = blend_weights(scene[0][1], 3) > 0
+    assert outside_is_original(output, band)
+    assert np.abs(output.files["jpg"][band].astype(int) - BACKGROUND).max() <= FILL_TOLERANCE
 
 
 # ---- mixture -------------------------------------------------------------------------------
