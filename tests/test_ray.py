@@ -1,5 +1,6 @@
 import json
 import os
+import threading
 
 import pytest
 import ray
@@ -112,3 +113,72 @@ def test_render_sim_on_ray_writes_what_the_local_executor_writes(local_ray, sim_
 
     assert targets(output) == targets(sim_run)
     assert (output / "rejects.jsonl").read_text() == (sim_run / "rejects.jsonl").read_text()
+
+
+@pytest.mark.slow
+def test_query_then_a_url_build_on_ray_make_what_the_local_executor_makes(local_ray, tmp_path):
+    """spfactory query, then a build of its output with download from a loopback server and the
+    weight-free stages, on Ray and locally: the same samples (per key: the order within a task follows
+    download arrival) and the same rejects."""
+    import tarfile
+
+    from PIL import Image
+
+    from spfactory.core.recipe import validate_recipe
+    from spfactory.core.sample import hashed_key
+    from spfactory.photos.query import run_query
+    from tests.photos.conftest import encode, truncated_jpeg
+    from tests.photos.test_download import Reply, Server
+    from tests.photos.test_laion import write_parts
+    from tests.photos.test_laion_query import damage_row_group, read_output
+
+    routes = {
+        f"/{i}.jpg": Reply(body=encode(Image.new("RGB", (40, 30), (6 * i, 255 - 6 * i, 90)), "JPEG")) for i in range(24)
+    }
+    routes["/truncated.jpg"] = Reply(body=truncated_jpeg())
+    server = Server(routes)  # /missing.jpg: 404
+    threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True).start()
+    try:
+        names = [*(f"/{i}.jpg" for i in range(24)), "/missing.jpg", "/truncated.jpg"]
+        rows = [
+            (server.url(n), "garden" if i % 5 == 0 and i < 24 else f"kitchen {i}", 640, 480)
+            for i, n in enumerate(names)
+        ]
+        rows += rows[:6]  # listed again in the last file: the query takes each URL once
+        meta = write_parts(tmp_path / "meta", rows, parts=2, row_group_size=4)
+        damage_row_group(tmp_path / "meta" / "part-00001.parquet", 1)  # a reject of the query
+        download = {"stage": "download", "allow_private_addresses": True, "timeout_s": 5, "retry_pass_pause_s": 0.1}
+        stages = [download, {"stage": "object_area"}]
+
+        urls = tmp_path / "urls"  # both builds read it (the source's path is part of the recipe's hash)
+
+        def run(name: str, executor: dict) -> tuple[list, dict, set]:
+            query = {"kind": "laion_parquet", "path": meta, "queries": ["kitchen"], "items_per_task": 4}
+            recipe = {"name": "e2e", "output": str(tmp_path / name), "categories": ["vase"]}
+            recipe.update(executor=executor, stages=stages, shards={"max_samples": 3})
+            run_query(validate_recipe({**recipe, "source": query}), urls, overwrite=True, progress=False)
+            selected = read_output(urls)
+            build = validate_recipe({**recipe, "source": {**query, "path": str(urls), "val_fraction": 0.25}})
+            stats = run_recipe(build, progress=False)
+            assert stats["tasks"]["failed"] == 0
+            samples = {}
+            for shard in (tmp_path / name / "shards").glob("*.tar"):
+                with tarfile.open(shard) as tar:
+                    for member in tar.getmembers():
+                        key, ext = member.name.split(".", 1)
+                        samples.setdefault(key, {})[ext] = tar.extractfile(member).read()
+            rejects = {line for out in (urls, tmp_path / name) for line in (out / "rejects.jsonl").open()}
+            return selected, samples, rejects
+
+        local = run("local", {"kind": "local", "workers": 1})
+        on_ray = run("ray", {"kind": "ray", "workers": 2})
+    finally:
+        server.shutdown()
+        server.server_close()
+    selected, samples, rejects = local
+    assert on_ray == local and len(selected) == 18  # 16 images, a 404, a truncated JPEG
+    kept = {i for i in range(24) if i % 5} - set(range(20, 24))  # row group 1 of the second file is damaged
+    assert set(samples) == {hashed_key(server.url(f"/{i}.jpg")) for i in kept}
+    assert all(set(files) == {"json", "orig.jpg"} for files in samples.values())
+    stages_rejected = sorted(json.loads(line)["stage"] for line in rejects)
+    assert stages_rejected == ["download", "download", "query"]
