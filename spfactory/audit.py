@@ -135,6 +135,10 @@ class Audit:
         }
 
 
+def _points(scores: dict) -> str:
+    return " / ".join("-" if scores[name] is None else f"{scores[name]:+.1f}" for name in SCORES)
+
+
 def _ratio(a: int, b: int) -> float | None:
     return round(a / b, 3) if b else None
 
@@ -146,8 +150,12 @@ def _read_rgb(path: Path) -> np.ndarray:
     return np.ascontiguousarray(image[..., ::-1])
 
 
-def run_audit(recipe, report_dir: Path, limit: int | None = None, examples: int = 8) -> dict:
-    """Audit a build recipe whose source is a `coco` folder written by `spfactory export-coco`."""
+def run_audit(
+    recipe, report_dir: Path, limit: int | None = None, examples: int = 8, shortcut: dict | None = None
+) -> dict:
+    """Audit a build recipe whose source is a `coco` folder written by `spfactory export-coco`. With
+    `shortcut` (the keyword arguments of `shortcut_audit`, {} for its defaults), also the shortcut gap,
+    in `report_dir/shortcut/`."""
     if recipe.source.kind != "coco":
         raise RecipeError(
             f"{recipe.name}: audit needs a recipe whose source is `coco`, reading a folder made by `spfactory export-coco`"
@@ -173,6 +181,9 @@ def run_audit(recipe, report_dir: Path, limit: int | None = None, examples: int 
     report = audit.report()
     report["images"] = seen
     report["recipe"] = recipe.name
+    if shortcut is not None:
+        table = shortcut_audit(recipe, report_dir / "shortcut", **shortcut)
+        report["shortcut"] = {key: table[key] for key in ("gap", "deficit_on_empty", "goal")}
     _write_report(report_dir, report, audit.examples)
     return report
 
@@ -290,12 +301,31 @@ def _write_report(folder: Path, report: dict, examples: list[np.ndarray]) -> Non
     if report["verify"]:
         rows.append(("verification accuracy (original: found, empty: not found)", str(report["verify"]["accuracy"])))
         rows.append(("inpainted outputs passing verification", str(report["verify"]["pass_rate_on_outputs"])))
+    if "shortcut" in report:
+        short = report["shortcut"]
+        rows.append(
+            (
+                "shortcut gap: inpainting-trained probe, inpainted minus true empty inputs (TrP / RSP / RSR / IoU, points)",
+                _points(short["gap"]["all"]),
+            )
+        )
+        rows.append(
+            (
+                "that probe behind the true-empty-trained one on true empty inputs (points)",
+                _points(short["deficit_on_empty"]),
+            )
+        )
+        rows.append(
+            (f"within {short['goal']['points']:g} points on TrP and RSP", "yes" if short["goal"]["met"] else "no")
+        )
     table = "\n".join(f"| {name} | {value} |" for name, value in rows)
     text = (
         f"# Audit of `{report['recipe']}` on {report['images']} images\n\n| measure | value |\n|---|---|\n{table}\n\n"
         "Inpainting is compared with the true empty render; `examples.png` rows: original | hole | "
         "inpainted | true empty | difference x3.\n"
     )
+    if "shortcut" in report:
+        text += "The shortcut gap's 2 x 2 table, per view kind: `shortcut/shortcut.md`; pictures: `shortcut/shortcut.png`.\n"
     (folder / "audit.md").write_text(text)
     if examples:
         cv2.imwrite(str(folder / "examples.png"), np.concatenate(examples, 0)[..., ::-1])
