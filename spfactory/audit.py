@@ -17,6 +17,7 @@ its SP target object (and maybe others), and the true scene without the target i
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -512,6 +513,7 @@ def shortcut_markdown(table: dict, references: dict | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
+PICTURE_STRIDE = 53  # every 53rd held-out view with the object in view: neighbours are views of one object
 PICTURE_COLUMNS = (
     "true empty + target",
     "inpainted",
@@ -534,17 +536,10 @@ def shortcut_pictures(
     from spfactory.eval.methods import ClipUNet, ClipUNetParams
     from spfactory.eval.report import PREDICTION_COLOUR, TARGET_COLOUR, overlay
 
-    pairs = [
-        (empty, twin)
-        for empty, twin in zip(
-            SPDataset(empty_run, "val", world_size=1, rank=0), SPDataset(twin_run, "val", world_size=1, rank=0)
-        )
-        if empty["objects"]
-    ]
-    chosen = [pairs[i] for i in np.linspace(0, len(pairs) - 1, min(count, len(pairs))).astype(int)]
-    methods = {
-        kind: ClipUNet(ClipUNetParams(method="clip_unet", checkpoint=str(folder))) for kind, folder in models.items()
-    }
+    pairs = zip(SPDataset(empty_run, "val", rank=0, world_size=1), SPDataset(twin_run, "val", rank=0, world_size=1))
+    in_view = (pair for pair in pairs if pair[0]["objects"])
+    chosen = list(itertools.islice(in_view, 0, PICTURE_STRIDE * count, PICTURE_STRIDE))
+    methods = {kind: ClipUNet(ClipUNetParams(checkpoint=str(folder))) for kind, folder in models.items()}
     masks = {
         (kind, tested): methods[kind].predict([pair[i] for pair in chosen])
         for kind in ("empty", "inpainted")
