@@ -15,7 +15,8 @@ from typer.testing import CliRunner
 import spfactory
 from spfactory.cli import app
 from spfactory.core import registry
-from spfactory.core.components import Stage, derive_seed
+from spfactory.core.components import Stage, Task, derive_seed
+from spfactory.core.executors import LocalExecutor, Work, progress_bar
 from spfactory.core.output import OutputConflict, task_marker
 from spfactory.core.recipe import recipe_model
 from spfactory.core.run import run_recipe
@@ -381,7 +382,7 @@ def test_a_worker_that_dies_takes_only_its_task_which_is_tried_again_then_failed
 
 def test_the_progress_bar_counts_each_tasks_size_which_its_total_is_made_of(tmp_path):
     from spfactory.core.engine import Pipeline
-    from spfactory.core.executors import BuildWork, LocalExecutor, progress_bar
+    from spfactory.core.executors import BuildWork
     from spfactory.core.recipe import validate_recipe
     from tests.photos.test_laion import write_parts
 
@@ -408,3 +409,37 @@ def test_the_progress_bar_counts_each_tasks_size_which_its_total_is_made_of(tmp_
         }
     )
     assert counts(recipe, tmp_path / "laion") == ([3, 3, 3, 1], [3, 6, 9, 10])
+
+
+class Squares(Work):
+    """Test scaffolding: any work an executor runs (not a build): a task's items squared; the worker of
+    the task "dies" ends itself at once, every time."""
+
+    def run(self, task, on_items):
+        if task.id == "dies":
+            os._exit(3)
+        on_items(len(task.items))
+        return [x * x for x in task.items]
+
+    def failed(self, task, reason):
+        return reason
+
+
+def square_tasks() -> list[Task]:
+    return [Task(f"t{i}", "", [i, i + 1]) for i in range(4)] + [Task("dies", "", [0])]
+
+
+def run_squares(executor) -> dict:
+    tasks = square_tasks()
+    with progress_bar("squares", tasks, [], "item", progress=True) as bar:
+        results = {task.id: result for task, result in executor.run(Squares(), tasks, bar)}
+        assert bar.n == bar.total == 9
+    return results
+
+
+@pytest.mark.slow  # worker processes start: about 5-15 s on 2 cores
+def test_the_local_pool_runs_any_work_and_pins_a_worker_death_on_its_task():
+    assert run_squares(LocalExecutor(2, attempts=2)) == {
+        **{f"t{i}": [i * i, (i + 1) ** 2] for i in range(4)},
+        "dies": "its worker process died in each of 2 attempts (exit code 3)",
+    }

@@ -182,3 +182,14 @@ def test_query_then_a_url_build_on_ray_make_what_the_local_executor_makes(local_
     assert all(set(files) == {"json", "orig.jpg"} for files in samples.values())
     stages_rejected = sorted(json.loads(line)["stage"] for line in rejects)
     assert stages_rejected == ["download", "download", "query"]
+
+
+@pytest.mark.slow
+def test_ray_runs_any_work_and_pins_a_runner_death_on_its_task(local_ray):
+    from spfactory.core.executors import RayExecutor
+    from tests.test_engine import run_squares
+
+    assert run_squares(RayExecutor(2, None, 1, attempts=2)) == {
+        **{f"t{i}": [i * i, (i + 1) ** 2] for i in range(4)},
+        "dies": "its Ray worker process died in every try Ray made (at most 2)",
+    }

@@ -18,7 +18,6 @@ from spfactory.core.components import Stage, Task, derive_seed
 from spfactory.core.output import RejectLog, TaskResult, task_marker, write_json_atomic
 from spfactory.core.recipe import recipe_hash, validate_recipe
 from spfactory.core.sample import Reject, Sample
-from spfactory.core.shards import ShardWriter
 
 
 @dataclass
@@ -148,6 +147,8 @@ def run_task(
 ) -> TaskResult:
     """Run one task from scratch and write its shards and marker. Safe to repeat. `on_items` is told of
     each item the source reads (the executor's progress bar)."""
+    from spfactory.core.shards import ShardWriter  # cv2 and webdataset: seconds to import, for writers only
+
     start = time.perf_counter()
     output = Path(output)
     for stale in (output / "shards").glob(f"{task.id}-*.tar*"):

@@ -82,8 +82,8 @@ class _QueryWork(Work):
         # the source from its parameters alone: a worker starts without loading every component
         self.source = LaionParquet(LaionParams.model_validate_json(self.source_text), None)
 
-    def failed(self, task: Task, reason: str) -> None:
-        return None  # no marker: the task is run again next time
+    def failed(self, task: Task, reason: str) -> dict:
+        return {"failed": reason}  # no marker is written: the task is run again next time
 
 
 def _round(recipe, work: _QueryWork, tasks: list[Task], unit: str, progress: bool) -> list[dict]:
@@ -93,15 +93,15 @@ def _round(recipe, work: _QueryWork, tasks: list[Task], unit: str, progress: boo
     pending, failed = [t for t in tasks if t.id not in done], []
     with progress_bar(f"query {work.name}", tasks, [t for t in tasks if t.id in done], unit, progress) as bar:
         for task, marker in executor_for(recipe.executor).run(work, pending, bar):
-            if marker is None:
-                failed.append(task.id)
+            if "failed" in marker:
+                failed.append(marker["failed"])
                 continue
             write_json_atomic(folder / f"{task.id}.json", marker)
             done[task.id] = marker
     if failed:
         raise QueryError(
-            f"the worker process of {len(failed)} query {work.name} tasks died in every attempt (killed, or out of "
-            "memory); run the same command again: the finished tasks are kept"
+            f"{len(failed)} query {work.name} tasks failed: {failed[0]}; run the same command again: "
+            "the finished tasks are kept"
         )
     return [done[t.id] for t in tasks]
 
