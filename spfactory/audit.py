@@ -591,8 +591,8 @@ def _two_lines(text: str) -> list[str]:
 def shortcut_audit(
     recipe,
     folder: str | Path,
-    train_recipe: str | Path = "recipes/shortcut-train.yaml",
-    eval_recipe: str | Path = "recipes/shortcut-eval.yaml",
+    train_recipe: str | Path = "recipes/train-shortcut.yaml",
+    eval_recipe: str | Path = "recipes/eval-shortcut.yaml",
 ) -> dict:
     """The whole experiment for one build recipe, in `folder`: the inpainted twin (`inpainted/`) of the
     sim run the train recipe reads (`data.path`: true empty inputs), a probe trained on it

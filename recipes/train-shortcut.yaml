@@ -2,8 +2,8 @@
 # input kind with everything else equal (keys, target, steps, seed). Default: the true empty renders of
 # out/sim-train; the inpainted twin of the same views: --set data.path=out/shortcut-opencv
 # --set output=out/shortcut-train-opencv. The `object` target: the only one real (inpainted) photos have.
-# Group norm and the receptacle head as in recipes/train-sim.yaml; 1200 steps, about 8 minutes on 2 cores
-# (two runs side by side: about 11 each).
+# Group norm and the receptacle head as in recipes/train-sim.yaml; 1200 steps: about 6 minutes alone on 2 quiet
+# cores (3.4 steps/s); two side by side on a machine busy with other work took 19-21 minutes each.
 name: shortcut-train
 description: Small-encoder CLIP-UNet probe (object target) for the inpainting shortcut audit, CPU.
 seed: 0
