@@ -252,15 +252,27 @@ def audit(
     set_: SetOption = None,
     report: Annotated[Path, typer.Option(help="folder for audit.md, audit.json and examples.png")] = Path("out/audit"),
     limit: Annotated[int | None, typer.Option(help="audit at most this many images")] = None,
+    shortcut: Annotated[
+        bool,
+        typer.Option(
+            help="also the shortcut gap: train a probe on the recipe's inpainting of the train recipe's sim run and "
+            "one on its true empty views, evaluate both on both (about 15-25 minutes on 2 cores; the true-empty "
+            "probe is trained once)"
+        ),
+    ] = False,
+    train_recipe: Annotated[Path, typer.Option(help="the probe's train recipe")] = Path("recipes/train-shortcut.yaml"),
+    eval_recipe: Annotated[Path, typer.Option(help="the probes' eval recipe")] = Path("recipes/eval-shortcut.yaml"),
 ) -> None:
     """Measure the real-image pipeline on sim renders whose empty scenes are known: detection
-    precision/recall, mask IoU, inpainting PSNR/SSIM against the true empty render, verification.
+    precision/recall, mask IoU, inpainting PSNR/SSIM against the true empty render, verification;
+    with --shortcut, whether a model trained on its inpainting learns where the fill is.
 
     The recipe's source must be `coco`, reading a folder written by `spfactory export-coco`."""
     from spfactory.audit import run_audit
     from spfactory.core.recipe import load_recipe
 
-    results = run_audit(load_recipe(recipe, set_ or []), report, limit=limit)
+    probes = {"train_recipe": train_recipe, "eval_recipe": eval_recipe} if shortcut else None
+    results = run_audit(load_recipe(recipe, set_ or []), report, limit=limit, shortcut=probes)
     typer.echo((report / "audit.md").read_text())
     typer.echo(f"report: {report / 'audit.md'} ({results['images']} images; examples: {report / 'examples.png'})")
 
