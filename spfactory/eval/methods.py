@@ -34,7 +34,7 @@ from spfactory.data.targets import target_of
 from spfactory.eval.metrics import upward_surface
 from spfactory.eval.priors import TABLES, PriorTable, canonical, valid_receptacles
 from spfactory.eval.vlm import ChatClient, VLMError, boxes_to_mask, parse_boxes, prompt_for
-from spfactory.vision.devices import Device
+from spfactory.vision.devices import Device, resolve_device
 
 if TYPE_CHECKING:
     import torch
@@ -66,12 +66,6 @@ class Method:
         raise NotImplementedError
 
 
-def _device(device: Device) -> str:
-    import torch
-
-    return "cuda" if device == "cuda" or (device == "auto" and torch.cuda.is_available()) else "cpu"
-
-
 # --- CLIP-UNet --------------------------------------------------------------------------------
 
 
@@ -94,7 +88,7 @@ class ClipUNet(Method):
         from spfactory.model import from_pretrained
 
         super().__init__(params)
-        self.device = _device(params.device)
+        self.device = resolve_device(params.device)
         self.model = from_pretrained(params.checkpoint, device=self.device).eval()
         self.size = self.model.config.input_size
 

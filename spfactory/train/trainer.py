@@ -35,6 +35,7 @@ from spfactory.model.checkpoint import load_weights
 from spfactory.train.data import TRAIN_UNUSED, Samples, TrainTransform, collate
 from spfactory.train.losses import placement_loss, receptacle_loss
 from spfactory.train.recipe import TrainRecipe
+from spfactory.vision.devices import uses_gpu
 
 STATE = "trainer_state.pt"
 
@@ -59,7 +60,7 @@ class Place:
 def place(device: str) -> Place:
     """Join torchrun's process group when there is one (NCCL on GPUs, Gloo on CPUs)."""
     world = int(os.environ.get("WORLD_SIZE", 1))
-    use_cuda = device == "cuda" or (device == "auto" and torch.cuda.is_available())
+    use_cuda = uses_gpu(device)
     if device == "cuda" and not torch.cuda.is_available():
         raise TrainError("device cuda was asked for, but torch sees no GPU here; set device: auto or cpu")
     if use_cuda:
