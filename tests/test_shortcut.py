@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import webdataset as wds
 
-from spfactory.audit import inpainted_twin, shortcut_gap, shortcut_markdown, shortcut_table
 from spfactory.core.masks import decode_rle, encode_rle, mask_bbox
 from spfactory.core.recipe import validate_recipe
 from spfactory.core.shards import encode_file, sha256_of
 from spfactory.data import SPDataset
+from spfactory.shortcut import inpainted_twin, shortcut_gap, shortcut_markdown, shortcut_table
 
 HEIGHT, WIDTH = 48, 64
 BACKGROUND = (90, 140, 200)
