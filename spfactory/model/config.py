@@ -22,13 +22,25 @@ PAPER_CATEGORIES = [
 
 
 class ImageEncoderConfig(Params):
-    kind: Literal["small", "clip"] = Field(
-        "small", description="small: a fast convolutional encoder trained from scratch (CPU); clip: a CLIP ViT"
+    kind: Literal["small", "efficientnet_lite", "clip"] = Field(
+        "small",
+        description="small: a fast convolutional encoder trained from scratch (CPU); efficientnet_lite: an "
+        "ImageNet-pretrained EfficientNet-Lite (weights installed with the project, CPU); clip: a CLIP ViT",
     )
     model: str | None = Field(
-        None, description="clip: a folder written by save_pretrained or a hub id, e.g. openai/clip-vit-base-patch16"
+        None,
+        description="clip: a folder written by save_pretrained or a hub id, e.g. openai/clip-vit-base-patch16; "
+        "efficientnet_lite: a state-dict file of `architecture` (default: the packaged ImageNet Lite0 weights)",
     )
-    frozen: bool = Field(True, description="clip: keep the pretrained weights fixed (the paper freezes CLIP)")
+    architecture: Literal[
+        "efficientnet-lite0", "efficientnet-lite1", "efficientnet-lite2", "efficientnet-lite3", "efficientnet-lite4"
+    ] = Field(
+        "efficientnet-lite0",
+        description="efficientnet_lite: the network `model` holds weights of (the packaged weights are lite0's)",
+    )
+    frozen: bool = Field(
+        True, description="clip, efficientnet_lite: keep the pretrained weights fixed (the paper freezes CLIP)"
+    )
     layers: list[int] | None = Field(
         None,
         min_length=4,
@@ -39,13 +51,18 @@ class ImageEncoderConfig(Params):
         [16, 32, 64, 96],
         min_length=4,
         max_length=4,
-        description="feature widths at strides 4, 8, 16, 32 (small: its stages; clip: projections of the ViT layers)",
+        description="feature widths at strides 4, 8, 16, 32 (small: its stages; clip, efficientnet_lite: projections of the pretrained features)",
     )
 
     @model_validator(mode="after")
     def _clip_needs_a_model(self):
         if self.kind == "clip" and not self.model:
             raise ValueError("image_encoder.kind clip needs image_encoder.model (a CLIP folder or hub id)")
+        if self.kind == "efficientnet_lite" and self.architecture != "efficientnet-lite0" and not self.model:
+            raise ValueError(
+                f"image_encoder.architecture {self.architecture} needs image_encoder.model (its weights file): "
+                "the packaged weights are efficientnet-lite0's"
+            )
         return self
 
 

@@ -110,6 +110,80 @@ def test_clip_checkpoint_stores_only_what_was_trained(tiny_clip, tmp_path):
     assert torch.allclose(model(images, ["vase"]), reloaded(images, ["vase"]))
 
 
+@pytest.fixture(scope="module")
+def random_lite0(tmp_path_factory):
+    """EfficientNet-Lite0 with random weights, saved as a state-dict file (what image_encoder.model takes)."""
+    from efficientnet_lite_pytorch import EfficientNet
+
+    torch.manual_seed(4)
+    path = tmp_path_factory.mktemp("lite") / "lite0-random.pth"
+    torch.save(EfficientNet.from_name("efficientnet-lite0").state_dict(), path)
+    return path
+
+
+def lite_config(**encoder) -> ModelConfig:
+    image_encoder = {"kind": "efficientnet_lite", "channels": [8, 8, 16, 16], **encoder}
+    return ModelConfig(image_encoder=image_encoder, text_encoder=LEARNED, decoder=[16, 16, 8, 8], head=[8])
+
+
+def test_efficientnet_lite_gives_four_scales_from_its_weights_file_and_stays_frozen(random_lite0, tmp_path):
+    model = CLIPUNet(lite_config(model=str(random_lite0)))
+    encoder = model.image_encoder
+    stem = torch.load(random_lite0, weights_only=True)["_conv_stem.weight"]
+    assert torch.equal(encoder.backbone._conv_stem.weight, stem)  # the file's weights, not a fresh init
+    features = encoder(torch.rand(2, 3, 120, 160))
+    assert [tuple(f.shape[1:]) for f in features] == [(8, 30, 40), (8, 15, 20), (16, 7, 10), (16, 3, 5)]
+    assert not any(p.requires_grad for p in encoder.backbone.parameters())
+    model.train()
+    assert not encoder.backbone.training  # frozen: ImageNet's batch-norm statistics, whatever the decoder does
+    logits = model(torch.rand(2, 3, 120, 160), ["vase", "book"])
+    logits.sum().backward()
+    assert encoder.projections[0].weight.grad is not None
+    assert all(p.grad is None for p in encoder.backbone.parameters())
+    # the checkpoint holds what was trained; the backbone is rebuilt from its weights file
+    folder = save_pretrained(model.eval(), tmp_path / "lite")
+    from safetensors.torch import load_file
+
+    stored = load_file(str(folder / "model.safetensors"))
+    assert "image_encoder.projections.0.weight" in stored
+    assert not any(k.startswith("image_encoder.backbone.") for k in stored)
+    images = torch.rand(1, 3, 60, 80)
+    assert torch.allclose(model(images, ["vase"]), from_pretrained(folder).eval()(images, ["vase"]), atol=1e-6)
+
+
+def test_efficientnet_lite_fine_tuned_trains_and_saves_its_backbone(random_lite0, tmp_path):
+    model = CLIPUNet(lite_config(model=str(random_lite0), frozen=False)).train()
+    assert model.image_encoder.backbone.training and model.frozen_prefixes() == ()
+    model(torch.rand(2, 3, 64, 64), ["vase", "book"]).sum().backward()
+    assert model.image_encoder.backbone._conv_stem.weight.grad is not None
+    with torch.no_grad():
+        model.image_encoder.backbone._conv_stem.weight.add_(1.0)  # as if trained: the checkpoint must keep it
+    reloaded = from_pretrained(save_pretrained(model.eval(), tmp_path / "tuned"))
+    assert torch.equal(reloaded.image_encoder.backbone._conv_stem.weight, model.image_encoder.backbone._conv_stem.weight)
+
+
+def test_efficientnet_lite_defaults_to_the_packaged_imagenet_weights():
+    encoder = CLIPUNet(lite_config()).image_encoder
+    bn = encoder.backbone._bn0
+    # trained batch-norm statistics (a fresh network has mean 0, variance 1): the real ImageNet weights
+    assert bn.running_mean.abs().max() > 0.1 and (bn.running_var - 1).abs().max() > 0.1
+    assert encoder.channels == [8, 8, 16, 16] and encoder.taps == [2, 4, 10, 15]
+
+
+def test_efficientnet_lite_weights_that_do_not_fit_are_refused_with_the_key(random_lite0, tmp_path):
+    with pytest.raises(ModelError, match="image_encoder.model: no weights file at"):
+        CLIPUNet(lite_config(model=str(tmp_path / "missing.pth")))
+    other = tmp_path / "other.pth"
+    torch.save({"weight": torch.zeros(3)}, other)
+    with pytest.raises(ModelError, match="is not a state dict of image_encoder.architecture"):
+        CLIPUNet(lite_config(model=str(other)))
+    (tmp_path / "junk.pth").write_bytes(b"not a torch file")
+    with pytest.raises(ModelError, match="is not a state dict of image_encoder.architecture"):
+        CLIPUNet(lite_config(model=str(tmp_path / "junk.pth")))
+    with pytest.raises(ValueError, match="efficientnet-lite2 needs image_encoder.model"):
+        lite_config(architecture="efficientnet-lite2")
+
+
 def test_minilm_is_the_real_pretrained_sentence_encoder():
     model = CLIPUNet(ModelConfig(image_encoder=SMALL, decoder=[16, 16, 8, 8], head=[8]))
     encoder = model.text_encoder
