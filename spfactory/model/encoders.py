@@ -138,7 +138,9 @@ class EfficientNetLiteEncoder(nn.Module):
     def _load(self, weights: str) -> None:
         path = Path(weights).expanduser()
         if not path.is_file():
-            raise ModelError(f"image_encoder.model: no weights file at {weights!r} (a state dict saved with torch.save)")
+            raise ModelError(
+                f"image_encoder.model: no weights file at {weights!r} (a state dict saved with torch.save)"
+            )
         try:
             state = torch.load(path, map_location="cpu", weights_only=True)
             self.backbone.load_state_dict(state)

@@ -159,7 +159,9 @@ def test_efficientnet_lite_fine_tuned_trains_and_saves_its_backbone(random_lite0
     with torch.no_grad():
         model.image_encoder.backbone._conv_stem.weight.add_(1.0)  # as if trained: the checkpoint must keep it
     reloaded = from_pretrained(save_pretrained(model.eval(), tmp_path / "tuned"))
-    assert torch.equal(reloaded.image_encoder.backbone._conv_stem.weight, model.image_encoder.backbone._conv_stem.weight)
+    assert torch.equal(
+        reloaded.image_encoder.backbone._conv_stem.weight, model.image_encoder.backbone._conv_stem.weight
+    )
 
 
 def test_efficientnet_lite_defaults_to_the_packaged_imagenet_weights():
