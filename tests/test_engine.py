@@ -541,6 +541,22 @@ class Offset(Work):
         return os.getpid(), task.items[0] + self.offset, os.environ["OMP_NUM_THREADS"]
 
 
+@pytest.mark.parametrize("yours", [None, "2"])
+def test_use_cores_sizes_torch_to_its_share_unless_you_set_it(yours):
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "OMP_NUM_THREADS"}
+    if yours:
+        env["OMP_NUM_THREADS"] = yours
+    code = (
+        "import os, torch; torch.set_num_threads(3); from spfactory.core.executors import use_cores; "
+        "use_cores(1); print(torch.get_num_threads(), os.environ['OMP_NUM_THREADS'])"
+    )
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
+    assert out.split() == ([yours, yours] if yours else ["1", "1"])  # torch loaded first is told too
+
+
 @pytest.mark.slow  # worker processes start
 def test_an_executor_used_as_a_context_keeps_its_workers_between_runs_of_other_work():
     tasks = [Task(f"t{i}", "", [i]) for i in range(4)]

@@ -10,6 +10,7 @@ import contextlib
 import multiprocessing
 import os
 import signal
+import sys
 import threading
 import time
 import traceback
@@ -178,7 +179,7 @@ class LocalExecutor(Executor):
         context = multiprocessing.get_context("spawn")
         queue = _Queue(tasks, self.tasks_per_worker, self.attempts)
         workers = self._kept if self._kept is not None else []
-        cores = max(1, (os.cpu_count() or 1) // self.workers)  # each worker's share of this machine
+        cores = cores_per_worker(self.workers)
 
         def fresh() -> _Worker:
             return _Worker(context, self.tasks_per_worker, cores)
@@ -308,12 +309,27 @@ class _Worker:
         self.conn.close()
 
 
+def cores_per_worker(workers: int) -> int:
+    """Each of `workers` processes' share of this machine's cores."""
+    return max(1, (os.cpu_count() or 1) // workers)
+
+
+def use_cores(cores: int) -> None:
+    """Size this process's native thread pools (OpenMP: torch, Arrow) to `cores`, unless the user set
+    OMP_NUM_THREADS: processes that each take every core slow one another down (a CLIP-UNet forward
+    with 2 torch threads beside another busy process on 2 cores: 0.79 s, with 1 thread: 0.04 s)."""
+    os.environ.setdefault("OMP_NUM_THREADS", str(cores))
+    torch = sys.modules.get("torch")
+    if torch is not None:  # loaded before this call: tell it directly
+        torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
+
+
 def _serve(conn, tasks_at_once: int, cores: int) -> None:
     """A worker process: runs the tasks it is sent (up to `tasks_at_once` at a time, in threads) until
     None comes, each with the work sent before it (prepared before its first task). The thread pools of
     the native libraries it loads (Arrow, torch, OpenMP) get its share of the cores, `cores`, as Ray
     gives each actor its num_cpus: workers that each take every core slow one another down."""
-    os.environ.setdefault("OMP_NUM_THREADS", str(cores))  # before the work's modules load; yours wins
+    use_cores(cores)  # before the work's modules load
     threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
     runner, sending = None, threading.Lock()
 

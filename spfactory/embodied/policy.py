@@ -4,7 +4,8 @@
    SP map over the occupancy grid's cells (a voxel map summed over height).
 2. Frontier exploration for `explore_steps` steps (frontiers of the cells a range sensor on the
    grid has seen; like spfactory.sim.exploration, it plans on the true navigable mask of them).
-3. Navigation to the largest SP region (8-connected cells, weighted by their points): a shortest
+3. Navigation to the largest SP region (8-connected cells, weighted by their points; with
+   `sp_min_share`, only cells predicted SP in that share of the points seen there): a shortest
    path on the occupancy grid to the nearest navigable cell within `approach_reach` of it,
    followed with the discrete actions.
 4. Place: a panoramic turn until valid non-floor SP points at a height the lift reaches have
@@ -125,6 +126,7 @@ class PlacePolicy:
         self.env, self.predict, self.config, self.record = env, predictor, config, record
         grid = env.grid
         self.sp_count = np.zeros(grid.shape)
+        self.seen_count = np.zeros(grid.shape)  # placeable points seen per cell, predicted or not
         self.sp_height = np.zeros(grid.shape)  # sum of heights, divided by the count when read
         self.known = np.zeros(grid.shape, np.int8)
         self.component = grid.component_of(env.base[:2])
@@ -166,16 +168,20 @@ class PlacePolicy:
 
     def _observe(self) -> Observation:
         obs = self.env.observe()
-        mask = np.asarray(self.predict(obs, self.env), bool) & (obs.depth_m > 0)
-        points = back_project(obs.depth_m, obs.K, obs.camera_pose, mask)
+        seen = obs.depth_m > 0
+        predicted = np.asarray(self.predict(obs, self.env), bool)[seen]  # per seen pixel, np.nonzero order
+        points = back_project(obs.depth_m, obs.K, obs.camera_pose, seen)
         height = points[:, 2] - self.env.grid.floor_z
-        self.too_high += int((height > MAX_SURFACE_HEIGHT).sum())
-        points = points[self._placeable(height)]
+        self.too_high += int((predicted & (height > MAX_SURFACE_HEIGHT)).sum())
+        placeable = self._placeable(height)
+        points, predicted = points[placeable], predicted[placeable]
         cells = self.env.grid.world_to_cell(points[:, :2])
         inside = self.env.grid.in_bounds(cells)
-        r, c = cells[inside].T
-        np.add.at(self.sp_count, (r, c), 1.0)
-        np.add.at(self.sp_height, (r, c), points[inside, 2])
+        np.add.at(self.seen_count, tuple(cells[inside].T), 1.0)
+        hits = inside & predicted
+        np.add.at(self.sp_count, tuple(cells[hits].T), 1.0)
+        np.add.at(self.sp_height, tuple(cells[hits].T), points[hits, 2])
+        points = points[predicted]
         free, hits = self.sensor.cast(self.env.grid, np.array([*self.env.base[:2], np.rad2deg(self.env.base[2])]))
         self.known[free[:, 0], free[:, 1]] = exploration.FREE
         self.known[hits[:, 0], hits[:, 1]] = exploration.OCCUPIED
@@ -213,9 +219,14 @@ class PlacePolicy:
                 turns = 0
                 self._follow(goals, traversable)
 
+    def sp_cells(self) -> np.ndarray:
+        """The SP map's cells: predicted SP in at least `sp_min_share` of the points seen there
+        (0: any predicted point, the paper's map)."""
+        return (self.sp_count > 0) & (self.sp_count >= self.config.sp_min_share * self.seen_count)
+
     def _navigation_goal(self) -> np.ndarray:
         """(k, 2) goal cells: the navigable cells within approach_reach of the largest SP region."""
-        labels, n = ndimage.label(self.sp_count > 0, structure=_EIGHT)
+        labels, n = ndimage.label(self.sp_cells(), structure=_EIGHT)
         if n == 0 and self.too_high:
             raise _Stop(
                 NAVIGATION,
@@ -444,8 +455,7 @@ class PlacePolicy:
     def map_image(self) -> np.ndarray:
         """(H, W, 3) uint8 top view, +y up: the occupancy grid, SP evidence in green, the robot red."""
         img = self.env.grid.to_image()[::-1].copy()  # back to grid rows
-        sp = self.sp_count > 0
-        img[sp] = (40, 170, 40)
+        img[self.sp_cells()] = (40, 170, 40)
         r, c = self.env.grid.world_to_cell(self.env.base[:2])
         img[max(r - 1, 0) : r + 2, max(c - 1, 0) : c + 2] = (220, 30, 30)
         return img[::-1].copy()

@@ -48,6 +48,14 @@ class PolicyConfig(Params):
     explore_steps: int = Field(250, ge=0, description="frontier-exploration steps before navigating")
     max_steps: int = Field(600, ge=1, description="step limit per episode (all phases)")
     max_seconds: float = Field(300.0, gt=0, description="wall-clock limit per episode, s")
+    sp_min_share: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="a cell of the SP map counts when at least this share of the points seen in it were "
+        "predicted SP (0: any predicted point, the paper's map); 0.5 keeps a model's occasional false "
+        "positive on a large surface, seen in many frames, from winning the navigation",
+    )
 
 
 class EmbodiedRecipe(Params):

@@ -17,6 +17,7 @@ import imageio_ffmpeg
 import numpy as np
 from PIL import Image
 
+from spfactory.core.executors import cores_per_worker, use_cores
 from spfactory.core.recipe import RecipeError
 from spfactory.embodied.env import StretchEnv, StretchKinematics
 from spfactory.embodied.policy import (
@@ -144,7 +145,10 @@ def evaluate_embodied(recipe: EmbodiedRecipe) -> dict:
     if recipe.workers == 1:
         rows = [_worker(job) for job in jobs]
     else:  # spawn: SAPIEN's renderer does not survive a fork
-        with multiprocessing.get_context("spawn").Pool(min(recipe.workers, len(jobs))) as pool:
+        workers = min(recipe.workers, len(jobs))
+        context = multiprocessing.get_context("spawn")
+        # each worker its share of the cores: a model predictor's torch threads would crowd the others out
+        with context.Pool(workers, initializer=use_cores, initargs=(cores_per_worker(workers),)) as pool:
             rows = pool.map(_worker, jobs, chunksize=1)
     seconds = time.perf_counter() - start
     for row in rows:

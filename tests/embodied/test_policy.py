@@ -71,6 +71,28 @@ def test_the_step_limit_ends_an_episode(kinematics):
     assert result.steps == 5
 
 
+def test_a_map_cell_needs_its_share_of_sp_points_so_a_one_frame_false_positive_does_not_count(kinematics):
+    env = _env(kinematics)
+    flickers = iter([True, False, False, False, False])
+
+    def flicker(obs, env):  # one frame says "everywhere", four the true mask, from the same pose
+        return np.ones(obs.depth_m.shape, bool) if next(flickers) else env.oracle_mask(obs)
+
+    shared = PlacePolicy(env, flicker, PolicyConfig(explore_steps=30, max_steps=300, sp_min_share=0.5))
+    for _ in range(5):
+        shared._observe()
+    truth = PlacePolicy(env, _oracle, SHORT)
+    truth._observe()
+    seen, true = truth.seen_count, truth.sp_count  # per cell, one frame's points: all, and the true SP ones
+    np.testing.assert_array_equal(shared.seen_count, 5 * seen)
+    np.testing.assert_array_equal(shared.sp_count, seen + 4 * true)
+    anywhere = shared.sp_count > 0  # the paper's map (sp_min_share 0): every cell the flicker painted
+    assert (anywhere & (true == 0)).sum() > 20  # the false positive covers cells of its own
+    # kept: (seen + 4 true) >= 0.5 * 5 seen, i.e. the true mask covers >= 3/8 of the cell's points
+    np.testing.assert_array_equal(shared.sp_cells(), (true > 0) & (true >= 0.375 * seen))
+    assert shared.sp_cells().sum() >= 0.75 * (true > 0).sum()  # most of the true surface stays, if not its rim
+
+
 def test_the_largest_flat_slab_is_the_big_board_not_the_small_one(kinematics):
     policy = PlacePolicy(_env(kinematics), _oracle, SHORT)
     g = np.stack(np.meshgrid(np.arange(0.0, 0.40, 0.01), np.arange(0.0, 0.40, 0.01)), -1).reshape(-1, 2)
