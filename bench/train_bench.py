@@ -7,7 +7,7 @@
    AdamW step) on the same model and the same batches (goal >= 0.9 of the bare loop's speed).
 
 Data: synthetic 160x160 pictures (the `synthetic` source), resized to the 120x160 of
-recipes/train-sim.yaml, whose model (small encoder, MiniLM text) and batch size this uses.
+recipes/train-sim.yaml, whose model (frozen EfficientNet-Lite0, MiniLM text) and batch size this uses.
 Timed rounds alternate between the two sides of a ratio and the medians are compared, so a
 neighbour's load on a shared machine hits both sides alike."""
 

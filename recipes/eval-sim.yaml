@@ -14,7 +14,7 @@ data: {path: out/sim-train, split: val}
 metrics: {receptacles: table5, min_component: 0.005, iot_threshold: 0.5}
 examples: {count: 10, stride: 37}
 methods:
-  - {method: clip_unet, checkpoint: out/train-sim/model, label: CLIP-UNet (small encoder)}
+  - {method: clip_unet, checkpoint: out/train-sim/model, label: CLIP-UNet (EfficientNet-Lite0)}
   - {method: prior_detector, priors: table6, detector: oracle, label: Prior+Detector (oracle)}
   - {method: prior_detector, priors: table5, detector: oracle, label: "Upper bound: oracle receptacles, Table 5"}
   - {method: centre, fraction: 0.05, label: Centre ellipse (5%)}

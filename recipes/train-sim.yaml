@@ -1,24 +1,27 @@
-# The learned result (docs/train-eval.md): CLIP-UNet with the small CPU encoder, trained on the 32 train homes of
-# out/sim-train (`spfactory render-sim recipes/sim-train.yaml`), validated on its 8 held-out homes.
+# The learned result (docs/train-eval.md): CLIP-UNet with a frozen ImageNet-pretrained EfficientNet-Lite0 image
+# encoder (its weights install with the project: no model hub), trained on the 32 train homes of out/sim-train
+# (`spfactory render-sim recipes/sim-train.yaml`), validated on its 8 held-out homes. Only the projections of
+# its features, the decoder and the heads are trained (0.40 M parameters).
 # - target: placement, every valid surface in view for the category (a dense answer; the paper's
 #   `object` target is one right answer out of many, and where the object is out of view it is
 #   the placement label anyway);
 # - group norm (batch norm's running statistics miss the category-conditioned features at
 #   inference: the model predicted nothing), an auxiliary receptacle head (which receptacle each
 #   pixel shows: a dense signal; at 2000 steps RSP 41 -> 51 on val), large random crops;
-# - 6000 steps, checkpoints every 1000 (the learning curve in docs/train-eval.md evaluates them).
-# About 16 minutes on 2 quiet CPU cores. Then: spfactory eval recipes/eval-sim.yaml
+# - 2000 steps, checkpoints every 500 (the learning curve in docs/train-eval.md evaluates them).
+# About 20 minutes on 2 quiet CPU cores. Then: spfactory eval recipes/eval-sim.yaml
+# (recipes/train-sim-small.yaml: the same with the small encoder trained from scratch.)
 name: train-sim
-description: Small-encoder CLIP-UNet (placement target, receptacle head) on 32 simulated homes, CPU.
+description: CLIP-UNet, frozen EfficientNet-Lite0 encoder (placement target, receptacle head) on 32 simulated homes, CPU.
 seed: 0
 output: out/train-sim
 device: auto
-cpu_threads: 1   # the demo machine shares 2 cores: one torch thread is far faster there
-steps: 6000
+cpu_threads: 2   # the pretrained encoder's convolutions use both cores: 12% faster than one thread here
+steps: 2000
 log_every: 25
 eval_every: 500
-checkpoint_every: 1000
-keep_checkpoints: 6
+checkpoint_every: 500
+keep_checkpoints: 4
 data:
   path: out/sim-train
   split: train
@@ -30,7 +33,7 @@ data:
   target: placement
 model:
   input_size: [120, 160]
-  image_encoder: {kind: small, channels: [16, 32, 64, 96]}
+  image_encoder: {kind: efficientnet_lite, frozen: true, channels: [16, 32, 64, 96]}
   text_encoder: {kind: minilm}
   decoder: [96, 64, 32, 16]
   head: [16]
