@@ -6,7 +6,7 @@
 #   categories the frame shows first (prefer_in_view), so that these views are about a third of
 #   the data; a frame that shows none of the category is kept: its target is every valid surface
 #   in view.
-# Every instance of the asked category is hidden in every view. About 6 minutes on 2 cores;
+# Every instance of the asked category is hidden in every view. About 9 minutes on 2 cores;
 # then `spfactory train recipes/train-sim.yaml`. (The paper's cameras: polar.aim_spread 0.)
 name: sim-train
 description: Off-centre polar and robot-eye frontier views of 40 simulated homes (32 train, 8 val), 160x120.
