@@ -178,9 +178,9 @@ class PlacePolicy:
         cells = self.env.grid.world_to_cell(points[:, :2])
         inside = self.env.grid.in_bounds(cells)
         np.add.at(self.seen_count, tuple(cells[inside].T), 1.0)
-        hits = inside & predicted
-        np.add.at(self.sp_count, tuple(cells[hits].T), 1.0)
-        np.add.at(self.sp_height, tuple(cells[hits].T), points[hits, 2])
+        sp_inside = inside & predicted
+        np.add.at(self.sp_count, tuple(cells[sp_inside].T), 1.0)
+        np.add.at(self.sp_height, tuple(cells[sp_inside].T), points[sp_inside, 2])
         points = points[predicted]
         free, hits = self.sensor.cast(self.env.grid, np.array([*self.env.base[:2], np.rad2deg(self.env.base[2])]))
         self.known[free[:, 0], free[:, 1]] = exploration.FREE

@@ -55,7 +55,7 @@ class ImageEncoderConfig(Params):
     )
 
     @model_validator(mode="after")
-    def _clip_needs_a_model(self):
+    def _pretrained_needs_its_weights(self):
         if self.kind == "clip" and not self.model:
             raise ValueError("image_encoder.kind clip needs image_encoder.model (a CLIP folder or hub id)")
         if self.kind == "efficientnet_lite" and self.architecture != "efficientnet-lite0" and not self.model:

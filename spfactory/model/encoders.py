@@ -111,7 +111,8 @@ class EfficientNetLiteEncoder(nn.Module):
     encoder: the output of the last block at each of strides 4, 8, 16, 32, each projected (1x1
     conv) to `channels`. It runs on CPU at a few times the small encoder's cost, and its weights
     install with the project, so a pretrained image encoder needs no model hub (no CLIP weights
-    are on the package registries). The head convolution and classifier are never run."""
+    are on the package registries). The head convolution and classifier are never run, and fine-tuned
+    (`frozen: false`) it trains without the package's drop-connect."""
 
     def __init__(self, config: ImageEncoderConfig):
         super().__init__()
