@@ -88,9 +88,8 @@ class CLIPUNet(nn.Module):
 
     def frozen_prefixes(self) -> tuple[str, ...]:
         """State-dict prefixes of frozen pretrained weights: rebuilt from their source, never saved."""
-        prefixes = []
-        if getattr(self.image_encoder, "frozen", False):
-            prefixes.append("image_encoder.backbone.")
+        encoder_prefixes = getattr(self.image_encoder, "frozen_prefixes", tuple)()  # the small encoder has none
+        prefixes = [f"image_encoder.{prefix}" for prefix in encoder_prefixes]
         if isinstance(self.text_encoder, FrozenTextEncoder):
             prefixes.append("text_encoder.model.")
         return tuple(prefixes)

@@ -41,6 +41,12 @@ class ImageEncoderConfig(Params):
     frozen: bool = Field(
         True, description="clip, efficientnet_lite: keep the pretrained weights fixed (the paper freezes CLIP)"
     )
+    trainable_blocks: int = Field(
+        0,
+        ge=0,
+        description="efficientnet_lite with frozen: true: fine-tune its last N blocks anyway (Lite0: 6 are "
+        "stride 16's, 5 stride 32's), cheap at their low resolution; the earlier ones stay fixed",
+    )
     layers: list[int] | None = Field(
         None,
         min_length=4,
@@ -58,6 +64,11 @@ class ImageEncoderConfig(Params):
     def _pretrained_needs_its_weights(self):
         if self.kind == "clip" and not self.model:
             raise ValueError("image_encoder.kind clip needs image_encoder.model (a CLIP folder or hub id)")
+        if self.trainable_blocks and not (self.kind == "efficientnet_lite" and self.frozen):
+            raise ValueError(
+                "image_encoder.trainable_blocks is for kind efficientnet_lite with frozen: true "
+                "(frozen: false fine-tunes every block)"
+            )
         if self.kind == "efficientnet_lite" and self.architecture != "efficientnet-lite0" and not self.model:
             raise ValueError(
                 f"image_encoder.architecture {self.architecture} needs image_encoder.model (its weights file): "

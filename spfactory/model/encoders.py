@@ -83,6 +83,10 @@ class ClipVitEncoder(nn.Module):
             self.backbone.eval()  # frozen: no dropout, whatever the decoder does
         return self
 
+    def frozen_prefixes(self) -> tuple[str, ...]:
+        """State-dict prefixes (within this module) of the weights rebuilt from their source."""
+        return ("backbone.",) if self.frozen else ()
+
     def forward(self, images: torch.Tensor) -> list[torch.Tensor]:
         height, width = images.shape[-2:]
         grid = (max(1, round(height / self.patch)), max(1, round(width / self.patch)))
@@ -121,10 +125,6 @@ class EfficientNetLiteEncoder(nn.Module):
         self.backbone = EfficientNet.from_name(config.architecture)
         weights = config.model or efficientnet_lite0_weights()
         self._load(weights)
-        self.frozen = config.frozen
-        if self.frozen:
-            self.backbone.requires_grad_(False)
-            self.backbone.eval()
         with torch.no_grad():  # which block ends each stride, and its width
             x = self.backbone._bn0(self.backbone._conv_stem(torch.zeros(1, 3, 64, 64)))
             last: dict[int, tuple[int, int]] = {}
@@ -132,6 +132,18 @@ class EfficientNetLiteEncoder(nn.Module):
                 x = block(x)
                 last[64 // x.shape[-1]] = (index, x.shape[1])
         self.taps = [last[stride][0] for stride in STRIDES]
+        used = self.taps[-1] + 1
+        if config.trainable_blocks > used:
+            raise ValueError(
+                f"image_encoder.trainable_blocks {config.trainable_blocks}: {config.architecture} runs {used}"
+            )
+        self.frozen = config.frozen
+        self.tuned_blocks = range(used - config.trainable_blocks, used) if self.frozen else range(used)
+        if self.frozen:
+            self.backbone.requires_grad_(False)
+            self.backbone.eval()
+            for index in self.tuned_blocks:
+                self.backbone._blocks[index].requires_grad_(True)
         self.backbone.to(memory_format=torch.channels_last)  # its depthwise convolutions run ~20% faster so on CPU
         self.projections = nn.ModuleList(nn.Conv2d(last[s][1], c, 1) for s, c in zip(STRIDES, config.channels))
         self.channels = list(config.channels)
@@ -154,17 +166,27 @@ class EfficientNetLiteEncoder(nn.Module):
     def train(self, mode: bool = True):
         super().train(mode)
         if self.frozen:
-            self.backbone.eval()  # frozen: ImageNet's batch-norm statistics, not the batch's
+            self.backbone.eval()  # frozen: ImageNet's batch-norm statistics, not the batch's (tuned blocks too)
         return self
+
+    def frozen_prefixes(self) -> tuple[str, ...]:
+        """State-dict prefixes (within this module) of the weights rebuilt from the weights file."""
+        if not self.frozen:
+            return ()
+        fixed = [f"_blocks.{i}." for i in range(len(self.backbone._blocks)) if i not in self.tuned_blocks]
+        fixed += [f"{name}." for name, _ in self.backbone.named_children() if name != "_blocks"]
+        return tuple(f"backbone.{name}" for name in fixed)
 
     def forward(self, images: torch.Tensor) -> list[torch.Tensor]:
         backbone = self.backbone
-        with torch.set_grad_enabled(torch.is_grad_enabled() and not self.frozen):
+        grad = torch.is_grad_enabled()
+        with torch.set_grad_enabled(grad and not self.frozen):
             pixels = ((images - 0.5) / 0.5).contiguous(memory_format=torch.channels_last)  # its ImageNet input
             x = backbone._swish(backbone._bn0(backbone._conv_stem(pixels)))
             taps = []
             for index, block in enumerate(backbone._blocks[: self.taps[-1] + 1]):
-                x = block(x)
+                with torch.set_grad_enabled(grad and index in self.tuned_blocks):
+                    x = block(x)
                 if index in self.taps:
                     taps.append(x)
         return [projection(x).contiguous() for projection, x in zip(self.projections, taps)]

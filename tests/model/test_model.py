@@ -164,6 +164,31 @@ def test_efficientnet_lite_fine_tuned_trains_and_saves_its_backbone(random_lite0
     )
 
 
+def test_efficientnet_lite_fine_tunes_only_its_last_blocks_and_saves_just_those(random_lite0, tmp_path):
+    model = CLIPUNet(lite_config(model=str(random_lite0), trainable_blocks=5)).train()
+    backbone = model.image_encoder.backbone
+    assert not backbone.training  # ImageNet's batch-norm statistics, in the tuned blocks too
+    model(torch.rand(2, 3, 64, 64), ["vase", "book"]).sum().backward()
+    assert all(p.grad is not None for block in backbone._blocks[11:16] for p in block.parameters())
+    assert all(p.grad is None for block in backbone._blocks[:11] for p in block.parameters())
+    assert backbone._conv_stem.weight.grad is None
+    with torch.no_grad():
+        backbone._blocks[15]._project_conv.weight.add_(1.0)  # as if trained: the checkpoint must keep it
+    stored = model.own_state_dict()
+    assert "image_encoder.backbone._blocks.15._project_conv.weight" in stored
+    assert not any(
+        k.startswith(("image_encoder.backbone._blocks.1.", "image_encoder.backbone._conv_stem.")) for k in stored
+    )
+    assert "image_encoder.backbone._blocks.10._project_conv.weight" not in stored
+    reloaded = from_pretrained(save_pretrained(model.eval(), tmp_path / "tuned5")).eval()
+    images = torch.rand(1, 3, 64, 64)
+    assert torch.allclose(model(images, ["vase"]), reloaded(images, ["vase"]), atol=1e-6)
+    with pytest.raises(ValueError, match="trainable_blocks is for kind efficientnet_lite with frozen: true"):
+        lite_config(frozen=False, trainable_blocks=5)
+    with pytest.raises(ValueError, match="efficientnet-lite0 runs 16"):
+        CLIPUNet(lite_config(model=str(random_lite0), trainable_blocks=17))
+
+
 def test_efficientnet_lite_defaults_to_the_packaged_imagenet_weights():
     encoder = CLIPUNet(lite_config()).image_encoder
     bn = encoder.backbone._bn0
