@@ -61,7 +61,7 @@ class ImageEncoderConfig(Params):
     )
 
     @model_validator(mode="after")
-    def _pretrained_needs_its_weights(self):
+    def _options_fit_the_kind(self):
         if self.kind == "clip" and not self.model:
             raise ValueError("image_encoder.kind clip needs image_encoder.model (a CLIP folder or hub id)")
         if self.trainable_blocks and not (self.kind == "efficientnet_lite" and self.frozen):

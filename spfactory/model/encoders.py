@@ -134,8 +134,9 @@ class EfficientNetLiteEncoder(nn.Module):
         self.taps = [last[stride][0] for stride in STRIDES]
         used = self.taps[-1] + 1
         if config.trainable_blocks > used:
-            raise ValueError(
-                f"image_encoder.trainable_blocks {config.trainable_blocks}: {config.architecture} runs {used}"
+            raise ModelError(
+                f"image_encoder.trainable_blocks {config.trainable_blocks}: {config.architecture} runs {used} "
+                f"blocks; ask for at most {used}"
             )
         self.frozen = config.frozen
         self.tuned_blocks = range(used - config.trainable_blocks, used) if self.frozen else range(used)

@@ -185,7 +185,7 @@ def test_efficientnet_lite_fine_tunes_only_its_last_blocks_and_saves_just_those(
     assert torch.allclose(model(images, ["vase"]), reloaded(images, ["vase"]), atol=1e-6)
     with pytest.raises(ValueError, match="trainable_blocks is for kind efficientnet_lite with frozen: true"):
         lite_config(frozen=False, trainable_blocks=5)
-    with pytest.raises(ValueError, match="efficientnet-lite0 runs 16"):
+    with pytest.raises(ModelError, match="efficientnet-lite0 runs 16 blocks"):
         CLIPUNet(lite_config(model=str(random_lite0), trainable_blocks=17))
 
 
