@@ -16,15 +16,16 @@ from spfactory.core.paths import inside
 from spfactory.data.decode import decode_sample
 
 
-def shard_paths(output: str | Path, split: str | None = None) -> list[str]:
-    """The shard files of a run (from its manifest.json), optionally of one split only."""
+def shard_paths(output: str | Path, split: str | None = None, missing_ok: bool = False) -> list[str]:
+    """The shard files of a run (from its manifest.json), optionally of one split only; a run
+    without that split is an error, or no shards with `missing_ok`."""
     output = Path(output)
     manifest_path = output / "manifest.json"
     if not manifest_path.exists():
         raise FileNotFoundError(f"{output} has no manifest.json: is it the output folder of an spfactory run?")
     manifest = json.loads(manifest_path.read_text())
     shards = [s for s in manifest["shards"] if split is None or s["split"] == split]
-    if not shards:
+    if not shards and not missing_ok:
         splits = sorted({s["split"] for s in manifest["shards"]})
         raise FileNotFoundError(f"{output} has no shards for split {split!r}; it has: {', '.join(splits) or 'none'}")
     try:  # a manifest may come with shards from anyone: its paths stay inside the output

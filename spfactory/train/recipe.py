@@ -69,7 +69,9 @@ class AugmentConfig(Params):
 
 
 class DataConfig(Params):
-    path: str | list[str] = Field(description="a run's output folder (holding manifest.json), or a list of them")
+    path: str | list[str] = Field(
+        description="a run's output folder (holding manifest.json), or a list of them (each split from the runs that have it)"
+    )
     split: str = Field("train", description="the split to train on")
     val_split: str | None = Field("val", description="the split for the validation loss and IoU (null: none)")
     batch_size: int = Field(16, ge=1, description="samples per step and process (x grad_accum x GPUs per update)")

@@ -307,12 +307,17 @@ class Trainer:
 
 
 def _shard_list(paths: list[str], split: str) -> list[str]:
+    """The split's shards of every run in `paths` that has that split (a train-only render,
+    val_scenes 0, joins runs that hold the val split); TrainError when none has it."""
     from spfactory.data import shard_paths
 
     try:
-        return [shard for path in paths for shard in shard_paths(path, split)]
+        shards = [shard for path in paths for shard in shard_paths(path, split, missing_ok=True)]
     except FileNotFoundError as error:
         raise TrainError(f"data: {error}") from None
+    if not shards:
+        raise TrainError(f"data: none of {', '.join(paths)} has shards for split {split!r}")
+    return shards
 
 
 class Log:

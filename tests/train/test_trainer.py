@@ -140,6 +140,20 @@ def test_no_usable_data_is_a_clear_error(tmp_path):
         train(recipe(tmp_path / "run2", tmp_path / "nothing", steps=2), progress=False)
 
 
+def test_a_train_only_run_joins_a_list_of_runs(tmp_path):
+    """data.path as a list: each split's shards come from the runs that have it (a render with
+    val_scenes 0 adds training data); a split that no run has is a clear error."""
+    with_val = write_run(tmp_path / "a", [good(0), good(1), good(2, "val"), good(3, "val")])
+    train_only = write_run(tmp_path / "b", [good(4), good(5), good(6)])
+    out = tmp_path / "run"
+    paths = [str(with_val), str(train_only)]
+    summary = train(recipe(out, with_val, steps=2, log_every=1, data={"path": paths, "batch_size": 5}), progress=False)
+    assert summary["samples"] == 10  # 5 train samples of the two runs per step
+    assert [line["samples"] for line in lines(out, "val")] == [2]  # val: the first run's 2 samples
+    with pytest.raises(TrainError, match=rf"none of {train_only} has shards for split 'val'"):
+        train(recipe(tmp_path / "run2", train_only, steps=2, data={"path": [str(train_only)]}), progress=False)
+
+
 def test_recipe_errors_name_the_key(tmp_path):
     path = tmp_path / "r.yaml"
     path.write_text("name: x\noutput: o\nsteps: 0\ndata: {path: d, batch_size: many}\noptim: {kind: lbfgs}\n")
