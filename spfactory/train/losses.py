@@ -1,5 +1,5 @@
-"""Training losses: soft Dice (the paper's), binary cross-entropy and a per-picture presence term,
-on logits; cross-entropy of the auxiliary receptacle head."""
+"""Training losses: soft Dice (the paper's) and binary cross-entropy, on logits; cross-entropy of
+the auxiliary receptacle head."""
 
 from __future__ import annotations
 
@@ -17,22 +17,8 @@ def soft_dice(logits: torch.Tensor, targets: torch.Tensor, smooth: float = 1.0) 
     return (1 - (2 * overlap + smooth) / (probs.sum(1) + targets.sum(1) + smooth)).mean()
 
 
-# the presence score's pixels: the smallest component the metrics count (spfactory.eval.metrics)
-PRESENCE_SHARE = 0.005
-
-
-def presence(logits: torch.Tensor, targets: torch.Tensor, share: float = PRESENCE_SHARE) -> torch.Tensor:
-    """Binary cross-entropy of each picture's presence score with whether its target has any
-    place at all; the score is the mean of its top `share` of pixel logits. Per-sample soft Dice
-    cannot teach "no place in this picture": with an empty target its gradient fades as soon as
-    the prediction covers a few dozen pixels, and pixel BCE is an average over a mostly-right map."""
-    flat = logits.float().flatten(1)
-    top = flat.topk(max(1, round(share * flat.shape[1])), dim=1).values.mean(1)
-    return F.binary_cross_entropy_with_logits(top, targets.flatten(1).any(1).float())
-
-
 def placement_loss(
-    logits: torch.Tensor, targets: torch.Tensor, dice: float = 1.0, bce: float = 0.0, presence_weight: float = 0.0
+    logits: torch.Tensor, targets: torch.Tensor, dice: float = 1.0, bce: float = 0.0
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """The weighted sum and its parts (detached, for logging)."""
     parts: dict[str, torch.Tensor] = {}
@@ -43,9 +29,6 @@ def placement_loss(
     if bce:
         parts["bce"] = F.binary_cross_entropy_with_logits(logits.float(), targets.float())
         total = total + bce * parts["bce"]
-    if presence_weight:
-        parts["presence"] = presence(logits, targets)
-        total = total + presence_weight * parts["presence"]
     return total, {name: value.detach() for name, value in parts.items()}
 
 

@@ -97,12 +97,6 @@ class DataConfig(Params):
 class LossConfig(Params):
     dice: float = Field(1.0, ge=0, description="weight of the soft Dice loss (the paper's loss)")
     bce: float = Field(0.0, ge=0, description="weight of binary cross-entropy on the logits")
-    presence: float = Field(
-        0.0,
-        ge=0,
-        description="weight of the per-picture presence term (BCE of the top 0.5% of logits with 'the target "
-        "has a place'): teaches pictures with no place to predict none",
-    )
     receptacles: float = Field(
         0.0,
         ge=0,

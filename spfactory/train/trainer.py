@@ -148,7 +148,7 @@ class Trainer:
                 with torch.autocast(device.type, dtype=self.dtype or torch.float32, enabled=self.dtype is not None):
                     out = self.net(images, batch["category"], receptacles=bool(weights.receptacles))
                 logits, classes = out if weights.receptacles else (out, None)
-                loss, parts = placement_loss(logits, targets, weights.dice, weights.bce, weights.presence)
+                loss, parts = placement_loss(logits, targets, weights.dice, weights.bce)
                 if classes is not None:
                     parts["receptacles"] = receptacle_loss(classes, batch["receptacle_classes"].to(device))
                     loss = loss + weights.receptacles * parts["receptacles"]
@@ -246,9 +246,7 @@ class Trainer:
                 self.where.device.type, dtype=self.dtype or torch.float32, enabled=self.dtype is not None
             ):
                 logits = self.model(images, batch["category"])
-            loss, _ = placement_loss(
-                logits, targets, self.recipe.loss.dice, self.recipe.loss.bce, self.recipe.loss.presence
-            )
+            loss, _ = placement_loss(logits, targets, self.recipe.loss.dice, self.recipe.loss.bce)
             predicted = logits.float() > 0
             inter = (predicted & (targets > 0)).flatten(1).sum(1)
             union = (predicted | (targets > 0)).flatten(1).sum(1)
