@@ -541,8 +541,9 @@ class Offset(Work):
         return os.getpid(), task.items[0] + self.offset, os.environ["OMP_NUM_THREADS"]
 
 
-@pytest.mark.parametrize("yours", [None, "2"])
-def test_use_cores_sizes_torch_to_its_share_unless_you_set_it(yours):
+@pytest.mark.parametrize(("yours", "threads"), [(None, "1"), ("2", "2"), ("2,1", "2"), ("all", "1")])
+def test_use_cores_sizes_torch_to_its_share_unless_you_set_it(yours, threads):
+    """A nested OpenMP setting gives torch its outer count; one that is no count, the share."""
     import subprocess
     import sys
 
@@ -554,7 +555,7 @@ def test_use_cores_sizes_torch_to_its_share_unless_you_set_it(yours):
         "use_cores(1); print(torch.get_num_threads(), os.environ['OMP_NUM_THREADS'])"
     )
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
-    assert out.split() == ([yours, yours] if yours else ["1", "1"])  # torch loaded first is told too
+    assert out.split() == [threads, yours or "1"]  # torch loaded first is told too; your setting stays
 
 
 @pytest.mark.slow  # worker processes start

@@ -321,7 +321,9 @@ def use_cores(cores: int) -> None:
     os.environ.setdefault("OMP_NUM_THREADS", str(cores))
     torch = sys.modules.get("torch")
     if torch is not None:  # loaded before this call: tell it directly
-        torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
+        # OpenMP's syntax: one count per nesting level, "4" or "4,2"; one that is not a count gets the share
+        outer = os.environ["OMP_NUM_THREADS"].split(",")[0].strip()
+        torch.set_num_threads(int(outer) if outer.isdigit() and int(outer) > 0 else cores)
 
 
 def _serve(conn, tasks_at_once: int, cores: int) -> None:
