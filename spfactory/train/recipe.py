@@ -119,6 +119,12 @@ class OptimConfig(Params):
     schedule: Literal["constant", "cosine"] = Field("constant", description="after warm-up: constant, or cosine to 0")
     warmup_steps: int = Field(0, ge=0, description="linear warm-up steps")
     grad_clip: float | None = Field(None, gt=0, description="clip the gradient norm to this (null: no clipping)")
+    backbone_lr_scale: float = Field(
+        1.0,
+        gt=0,
+        description="the pretrained image encoder's own weights (clip, efficientnet_lite when fine-tuned) train at "
+        "lr times this; the usual fine-tune keeps them near their pretrained values with 0.1",
+    )
 
 
 class TrainRecipe(Params):

@@ -101,6 +101,20 @@ def latest_checkpoint(output: Path) -> Path | None:
     return found[-1].parent if found else None
 
 
+def parameter_groups(model: CLIPUNet, backbone_lr_scale: float) -> list[tuple[list[torch.nn.Parameter], float]]:
+    """The trainable parameters in groups, each with the factor on the schedule's lr it trains at: the
+    pretrained encoder's own weights (`image_encoder.backbone`, where it has one) at `backbone_lr_scale`,
+    everything else at 1."""
+    backbone = getattr(model.image_encoder, "backbone", None)
+    pretrained = {id(p) for p in backbone.parameters()} if backbone is not None else set()
+    trainable = [p for p in model.parameters() if p.requires_grad]
+    groups = [
+        ([p for p in trainable if id(p) not in pretrained], 1.0),
+        ([p for p in trainable if id(p) in pretrained], backbone_lr_scale),
+    ]
+    return [(params, scale) for params, scale in groups if params]
+
+
 class Trainer:
     """Builds the model, optimizer and data for a recipe; `update` is one optimizer step."""
 
@@ -114,14 +128,16 @@ class Trainer:
         if self.where.world > 1:
             ids = [self.where.device.index] if self.where.device.type == "cuda" else None
             self.net = torch.nn.parallel.DistributedDataParallel(self.model, device_ids=ids)
-        trainable = [p for p in self.model.parameters() if p.requires_grad]
         optim = recipe.optim
+        grouped = parameter_groups(self.model, optim.backbone_lr_scale)
+        self.lr_scales = [scale for _, scale in grouped]  # kept here: a resumed state replaces the groups
+        groups = [{"params": params} for params, _ in grouped]
         if optim.kind == "sgd":
             self.optimizer = torch.optim.SGD(
-                trainable, lr=optim.lr, momentum=optim.momentum, weight_decay=optim.weight_decay
+                groups, lr=optim.lr, momentum=optim.momentum, weight_decay=optim.weight_decay
             )
         else:
-            self.optimizer = torch.optim.AdamW(trainable, lr=optim.lr, weight_decay=optim.weight_decay)
+            self.optimizer = torch.optim.AdamW(groups, lr=optim.lr, weight_decay=optim.weight_decay)
         self.dtype = amp_dtype(recipe, self.where.device)
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.dtype == torch.float16)
         self.step = 0
@@ -132,8 +148,8 @@ class Trainer:
     def update(self, batches: list[dict]) -> dict[str, torch.Tensor]:
         """Forward and backward over `batches` (gradient accumulation), then one optimizer step.
         Each batch weighs by its sample count. Returns the mean loss and its parts, detached."""
-        for group in self.optimizer.param_groups:
-            group["lr"] = learning_rate(self.recipe, self.step)
+        for group, scale in zip(self.optimizer.param_groups, self.lr_scales):
+            group["lr"] = learning_rate(self.recipe, self.step) * scale
         device = self.where.device
         total = sum(batch["size"] for batch in batches)
         sums: dict[str, torch.Tensor] = {}
