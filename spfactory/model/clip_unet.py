@@ -6,6 +6,7 @@ for skip in features[16], features[8], features[4]:  # three up-blocks
     x = x * Linear(text_embedding)                   # the category conditions each scale
     x = conv-norm-ReLU x2 (concat(upsample(x), skip))
 x = head: conv-norm-ReLU, upsample x2 (per stage)
+x = conv-norm-ReLU (concat(resize(x), convs(image)))  # with `image_skip`: full-resolution edges
 logits = resize(1x1 conv(x), input size)             # one logit per pixel
 
 With `receptacle_head`, a small head on the encoder's stride-8 and -16 features also tells
@@ -57,6 +58,13 @@ class CLIPUNet(nn.Module):
             head += [conv_norm_relu(cin, cout, 1, config.norm), nn.Upsample(scale_factor=2, mode="bilinear")]
             cin = cout
         self.head = nn.Sequential(*head)
+        self.image_skip = self.refine = None
+        if config.image_skip:
+            width = config.image_skip
+            self.image_skip = nn.Sequential(
+                conv_norm_relu(3, width, 1, config.norm), conv_norm_relu(width, width, 1, config.norm)
+            )
+            self.refine = conv_norm_relu(cin + width, cin, 1, config.norm)
         self.logit = nn.Conv2d(cin, 1, 1)
         self.receptacle_head = None
         if config.receptacle_head:
@@ -78,7 +86,11 @@ class CLIPUNet(nn.Module):
         x = self.bottleneck(features[3])
         for up, skip in zip(self.ups, features[2::-1]):
             x = up(x, skip, text)
-        logits = F.interpolate(self.logit(self.head(x)), size=images.shape[-2:], mode="bilinear")
+        x = self.head(x)
+        if self.image_skip is not None:  # the last conv sees the picture's own edges, pixel by pixel
+            x = F.interpolate(x, size=images.shape[-2:], mode="bilinear")
+            x = self.refine(torch.cat([x, self.image_skip(images)], 1))
+        logits = F.interpolate(self.logit(x), size=images.shape[-2:], mode="bilinear")
         if not receptacles:
             return logits
         if self.receptacle_head is None:

@@ -121,6 +121,13 @@ class ModelConfig(Params):
     head: list[int] = Field(
         [16], min_length=1, description="conv stages after the up-blocks, each followed by x2 upsampling"
     )
+    image_skip: int = Field(
+        0,
+        ge=0,
+        description="channels of a skip from the image itself, at full resolution, into the last conv before the "
+        "logit (0: none). The encoders' finest features are at stride 4, where surfaces 1-3 px thick (shelf "
+        "boards at 160x120) come out as blobs over the wall behind them",
+    )
     receptacle_head: bool = Field(
         False,
         description="an auxiliary head on the encoder's stride-8 and -16 features that tells receptacles apart "

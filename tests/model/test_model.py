@@ -294,3 +294,38 @@ def test_the_receptacle_head_gives_class_logits_per_pixel_and_is_saved():
     assert torch.equal(model(images, ["vase", "book"]), logits)  # predicting does not need the head
     with pytest.raises(ValueError, match="no receptacle head"):
         CLIPUNet(ModelConfig(**TINY))(images, ["vase", "book"], receptacles=True)
+
+
+def test_an_image_skip_draws_surfaces_thinner_than_the_encoders_stride(tmp_path):
+    # shelf boards one pixel thick: the stride-4 features alone cannot draw them, the image skip can
+    image = torch.full((1, 3, 32, 32), 0.3)
+    boards = [5, 12, 19, 26]
+    image[:, :, boards, 4:28] = 0.8
+    target = torch.zeros(1, 1, 32, 32)
+    target[:, :, boards, 4:28] = 1
+
+    def fitted(image_skip: int) -> tuple[CLIPUNet, float]:
+        torch.manual_seed(0)
+        config = ModelConfig(
+            image_encoder=SMALL,
+            text_encoder=LEARNED,
+            decoder=[16, 16, 8, 8],
+            head=[8],
+            norm="group",
+            image_skip=image_skip,
+        )
+        model = CLIPUNet(config)
+        optimizer = torch.optim.Adam(model.parameters(), lr=0.01)
+        for _ in range(150):
+            loss = torch.nn.functional.binary_cross_entropy_with_logits(model(image, ["vase"]), target)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        predicted, wanted = model(image, ["vase"]) > 0, target > 0
+        return model, ((predicted & wanted).sum() / (predicted | wanted).sum()).item()
+
+    assert fitted(0)[1] < 0.1
+    model, iou = fitted(4)
+    assert iou > 0.95
+    reloaded = from_pretrained(save_pretrained(model.eval(), tmp_path / "skip")).eval()
+    assert torch.allclose(model(image, ["vase"]), reloaded(image, ["vase"]), atol=1e-6)

@@ -230,7 +230,9 @@ def test_a_fine_tuned_backbone_trains_at_its_share_of_the_lr(synthetic_run, tmp_
     trainer = Trainer(run)
     backbone = trainer.model.image_encoder.backbone
     decoder = trainer.model.logit
-    before = {name: p.detach().clone() for name, p in [("backbone", backbone._conv_stem.weight), ("decoder", decoder.weight)]}
+    before = {
+        name: p.detach().clone() for name, p in [("backbone", backbone._conv_stem.weight), ("decoder", decoder.weight)]
+    }
     images = torch.randint(0, 256, (2, 3, 64, 64), dtype=torch.uint8)
     targets = torch.zeros(2, 64, 64)
     targets[:, 20:40, 10:30] = 1
