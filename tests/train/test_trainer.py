@@ -228,21 +228,15 @@ def test_a_fine_tuned_backbone_trains_at_its_share_of_the_lr(synthetic_run, tmp_
         optim={"backbone_lr_scale": 0.1},
     )
     trainer = Trainer(run)
-    backbone = trainer.model.image_encoder.backbone
-    decoder = trainer.model.logit
-    before = {
-        name: p.detach().clone() for name, p in [("backbone", backbone._conv_stem.weight), ("decoder", decoder.weight)]
-    }
+    stem, logit = trainer.model.image_encoder.backbone._conv_stem.weight, trainer.model.logit.weight
+    stem_before, logit_before = stem.detach().clone(), logit.detach().clone()
     images = torch.randint(0, 256, (2, 3, 64, 64), dtype=torch.uint8)
     targets = torch.zeros(2, 64, 64)
     targets[:, 20:40, 10:30] = 1
     trainer.update([{"image": images, "target": targets, "category": ["vase", "book"], "size": 2}])
     assert [group["lr"] for group in trainer.optimizer.param_groups] == pytest.approx([0.01, 0.001])
     # AdamW's first step moves each weight by about lr (weight decay 0): the backbone's by a tenth of the rest's
-    moved = {
-        "backbone": (backbone._conv_stem.weight - before["backbone"]).abs().max().item(),
-        "decoder": (decoder.weight - before["decoder"]).abs().max().item(),
-    }
-    assert moved["backbone"] == pytest.approx(0.001, rel=0.05) and moved["decoder"] == pytest.approx(0.01, rel=0.05)
+    assert (stem - stem_before).abs().max().item() == pytest.approx(0.001, rel=0.05)
+    assert (logit - logit_before).abs().max().item() == pytest.approx(0.01, rel=0.05)
     frozen = Trainer(recipe(tmp_path / "frozen", synthetic_run, model={"image_encoder": {**lite, "frozen": True}}))
     assert len(frozen.optimizer.param_groups) == 1  # nothing of the backbone trains: one group, as before
