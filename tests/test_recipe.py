@@ -227,3 +227,29 @@ def test_validating_builds_the_models_of_the_components_the_recipe_names_only():
     ]
     odd = {"source": "synthetic", "stages": [{"stage": ["a"]}, {"stage": "inpaint", "backend": "sd"}]}
     assert named_components(odd) == (set(), {"inpaint:sd"})
+
+
+def test_a_variant_recipe_merges_over_its_base(tmp_path):
+    (tmp_path / "variants").mkdir()
+    base = {**SYNTHETIC_RECIPE, "executor": {"workers": 1, "task_attempts": 5}}
+    (tmp_path / "base.yaml").write_text(yaml.safe_dump(base))
+    variant = {"base": "../base.yaml", "name": "variant", "executor": {"workers": 2}, "categories": ["cup"]}
+    (tmp_path / "variants" / "v.yaml").write_text(yaml.safe_dump(variant))  # base: relative to its own folder
+    recipe = load_recipe(tmp_path / "variants" / "v.yaml", ["seed=7"])
+    assert (recipe.name, recipe.seed, recipe.categories) == ("variant", 7, ["cup"])  # a list is replaced whole
+    assert (recipe.executor.workers, recipe.executor.task_attempts) == (2, 5)  # a mapping is merged key by key
+    assert recipe.stages[0].size == SYNTHETIC_RECIPE["stages"][0]["size"]  # what the variant leaves is the base's
+    assert recipe.output == SYNTHETIC_RECIPE["output"]
+
+
+def test_a_base_that_is_missing_or_loops_is_named(tmp_path):
+    (tmp_path / "a.yaml").write_text(yaml.safe_dump({"base": "b.yaml", "name": "a"}))
+    (tmp_path / "b.yaml").write_text(yaml.safe_dump({"base": "a.yaml", "name": "b"}))
+    with pytest.raises(RecipeError, match=r"b\.yaml: base: the recipes name each other in a loop \(a\.yaml -> b\.yaml -> a\.yaml\)"):
+        load_recipe(tmp_path / "a.yaml")
+    (tmp_path / "c.yaml").write_text(yaml.safe_dump({"base": "gone.yaml", "name": "c"}))
+    with pytest.raises(RecipeError, match=r"c\.yaml: base: .*gone\.yaml is not a recipe file"):
+        load_recipe(tmp_path / "c.yaml")
+    (tmp_path / "d.yaml").write_text(yaml.safe_dump({"base": ["a.yaml"], "name": "d"}))
+    with pytest.raises(RecipeError, match=r"d\.yaml: base: expected the path"):
+        load_recipe(tmp_path / "d.yaml")

@@ -173,9 +173,42 @@ def _list_index(items: list, key: str, path: str) -> int:
 
 
 def read_recipe_yaml(path: str | Path, overrides: tuple[str, ...] | list[str] = ()) -> dict:
-    """The YAML mapping in a recipe file, with `--set` overrides applied; errors name the file.
-    Every kind of recipe (dataset, train, eval) is read this way."""
-    path = Path(path)
+    """The YAML mapping in a recipe file, merged over its `base` recipe if it names one, with `--set`
+    overrides applied; errors name the file. Every kind of recipe (dataset, train, eval) is read this way."""
+    raw = _read_with_bases(Path(path), ())
+    for assignment in overrides:
+        apply_override(raw, assignment)
+    return raw
+
+
+def _read_with_bases(path: Path, chain: tuple[Path, ...]) -> dict:
+    """`base: OTHER.yaml` (relative to this file) makes a recipe a variant: its keys are merged over
+    OTHER's, mappings key by key, anything else (values, lists) replaced whole."""
+    raw = _read_mapping(path)
+    base = raw.pop("base", None)
+    if base is None:
+        return raw
+    if not isinstance(base, str):
+        raise RecipeError(f"{path}: base: expected the path of the recipe this one varies, got {base!r}")
+    base_path = path.parent / base
+    seen = (*chain, path.resolve())
+    if base_path.resolve() in seen:
+        loop = " -> ".join(str(p.name) for p in (*seen, base_path))
+        raise RecipeError(f"{path}: base: the recipes name each other in a loop ({loop}); break it")
+    if not base_path.is_file():
+        raise RecipeError(f"{path}: base: {base_path} is not a recipe file (the path is relative to {path.parent})")
+    return _merged(_read_with_bases(base_path, seen), raw)
+
+
+def _merged(base: dict, variant: dict) -> dict:
+    merged = dict(base)
+    for key, value in variant.items():
+        both_mappings = isinstance(value, dict) and isinstance(base.get(key), dict)
+        merged[key] = _merged(base[key], value) if both_mappings else value
+    return merged
+
+
+def _read_mapping(path: Path) -> dict:
     try:
         with open(path) as stream:  # from a stream, YAML errors name the file
             raw = yaml.safe_load(stream)
@@ -191,8 +224,6 @@ def read_recipe_yaml(path: str | Path, overrides: tuple[str, ...] | list[str] = 
         raise RecipeError(f"{path}: not valid YAML: {error}") from None
     if not isinstance(raw, dict):
         raise RecipeError(f"{path}: a recipe is a YAML mapping (key: value lines), got {type(raw).__name__}")
-    for assignment in overrides:
-        apply_override(raw, assignment)
     return raw
 
 
