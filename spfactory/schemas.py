@@ -8,7 +8,6 @@ from pathlib import Path
 from spfactory.core.recipe import recipe_schema
 from spfactory.core.sample import SampleMeta
 
-
 BASE_KEY = {
     "type": "string",
     "description": "a recipe this one varies (path relative to this file): its keys are merged over the base's, "

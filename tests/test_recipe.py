@@ -245,7 +245,9 @@ def test_a_variant_recipe_merges_over_its_base(tmp_path):
 def test_a_base_that_is_missing_or_loops_is_named(tmp_path):
     (tmp_path / "a.yaml").write_text(yaml.safe_dump({"base": "b.yaml", "name": "a"}))
     (tmp_path / "b.yaml").write_text(yaml.safe_dump({"base": "a.yaml", "name": "b"}))
-    with pytest.raises(RecipeError, match=r"b\.yaml: base: the recipes name each other in a loop \(a\.yaml -> b\.yaml -> a\.yaml\)"):
+    with pytest.raises(
+        RecipeError, match=r"b\.yaml: base: the recipes name each other in a loop \(a\.yaml -> b\.yaml -> a\.yaml\)"
+    ):
         load_recipe(tmp_path / "a.yaml")
     (tmp_path / "c.yaml").write_text(yaml.safe_dump({"base": "gone.yaml", "name": "c"}))
     with pytest.raises(RecipeError, match=r"c\.yaml: base: .*gone\.yaml is not a recipe file"):
