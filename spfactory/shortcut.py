@@ -17,23 +17,21 @@ import numpy as np
 
 from spfactory.core.engine import Pipeline
 from spfactory.core.masks import decode_rle
-from spfactory.core.recipe import RecipeError
+from spfactory.core.recipe import RecipeError, recipe_hash
 from spfactory.core.sample import Reject, Sample
 
 TWIN_SEED_NAME = "inpainted-twin"
 
 
-def inpainted_twin(sim_run: str | Path, recipe, output: str | Path, limit: int | None = None) -> dict:
+def inpainted_twin(sim_run: str | Path, recipe, output: str | Path) -> dict:
     """Write `output` as a copy of the sim run whose input image `<key>.jpg` is the with-object render
     (`orig.jpg`) with every SP target removed by the recipe's inpaint stage (the holes are the true
     masks, dilated by the recipe's segment `dilation`: what the ground-truth detect and segment give;
     the other objects in view are in the sample's objects too, as detect finds them, so decoys keep
-    off them). A view with no target in view is copied as it is (nothing to remove). Returns the
-    summary also written to `output/twin.json`."""
-    import webdataset as wds
-
-    from spfactory.core.components import Task
-    from spfactory.core.shards import encode_file, sha256_of
+    off them). A view with no target in view is copied as it is (nothing to remove). Each finished
+    shard gets a marker, so a rerun of the same recipe after an interruption redoes only the shards without an intact one.
+    Returns the summary also written to `output/twin.json`."""
+    from spfactory.core.output import STATE_DIR, intact, write_json_atomic
     from spfactory.data import shard_paths
 
     sim_run, output = Path(sim_run), Path(output)
@@ -50,40 +48,56 @@ def inpainted_twin(sim_run: str | Path, recipe, output: str | Path, limit: int |
     failures: list[str] = []
     shards = []
     for entry, path in zip(manifest["shards"], shard_paths(sim_run)):
-        if limit is not None and counts["inpainted"] + counts["copied"] >= limit:
-            break
-        target = output / entry["path"]
-        tmp = target.with_suffix(".tar.tmp")
-        task = Task(TWIN_SEED_NAME, entry["split"], [], seed=recipe.seed)
-        written = 0
-        with wds.TarWriter(str(tmp)) as writer:
-            for raw in wds.WebDataset(path, shardshuffle=False, empty_check=False):
-                if limit is not None and counts["inpainted"] + counts["copied"] >= limit:
-                    break
-                meta = json.loads(raw["json"])
-                files = {ext: value for ext, value in raw.items() if not ext.startswith("__")}
-                if meta["objects"]:
-                    result = _twin_image(meta, raw["orig.jpg"], inpaint, dilation, task)
-                    if isinstance(result, Reject):
-                        counts["failed"] += 1
-                        failures.append(f"{meta['key']}: {result.reason}")
-                        continue
-                    image, record = result
-                    meta.setdefault("extra", {})["inpainted"] = {"recipe": recipe.name, **record}
-                    files["jpg"], files["json"] = encode_file("jpg", image), encode_file("json", meta)
-                    counts["inpainted"] += 1
-                    counts["decoys"] += len(record.get("decoys", []))
-                else:
-                    counts["copied"] += 1
-                writer.write({"__key__": raw["__key__"], **files})
-                written += 1
-        tmp.replace(target)
-        shards.append({**entry, "samples": written, "bytes": target.stat().st_size, "sha256": sha256_of(target)})
+        marker = output / STATE_DIR / f"twin-{Path(entry['path']).name}.json"
+        done = json.loads(marker.read_text()) if marker.exists() else None
+        made_by = recipe_hash(recipe)  # a marker of another recipe's twin does not count
+        if not (done and done["recipe_hash"] == made_by and intact(output / entry["path"], done["shard"]["bytes"])):
+            done = {"recipe_hash": made_by, **_twin_shard(path, entry, output, recipe, inpaint, dilation)}
+            write_json_atomic(marker, done)
+        shards.append(done["shard"])
+        counts = {name: counts[name] + done["counts"][name] for name in counts}
+        failures += done["failures"]
     summary = {"sim_run": str(sim_run), "recipe": recipe.name, "dilation": dilation, **counts, "failures": failures}
     manifest.update(shards=shards, inpainted_twin=summary)
     (output / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
     (output / "twin.json").write_text(json.dumps(summary, indent=1) + "\n")
     return summary
+
+
+def _twin_shard(path: str, entry: dict, output: Path, recipe, inpaint, dilation: int) -> dict:
+    """One shard of the twin, written whole (through a .tmp) before its record is returned."""
+    import webdataset as wds
+
+    from spfactory.core.components import Task
+    from spfactory.core.shards import encode_file, sha256_of
+
+    target = output / entry["path"]
+    tmp = target.with_suffix(".tar.tmp")
+    task = Task(TWIN_SEED_NAME, entry["split"], [], seed=recipe.seed)
+    counts = {"inpainted": 0, "copied": 0, "failed": 0, "decoys": 0}
+    failures, written = [], 0
+    with wds.TarWriter(str(tmp)) as writer:
+        for raw in wds.WebDataset(path, shardshuffle=False, empty_check=False):
+            meta = json.loads(raw["json"])
+            files = {ext: value for ext, value in raw.items() if not ext.startswith("__")}
+            if meta["objects"]:
+                result = _twin_image(meta, raw["orig.jpg"], inpaint, dilation, task)
+                if isinstance(result, Reject):
+                    counts["failed"] += 1
+                    failures.append(f"{meta['key']}: {result.reason}")
+                    continue
+                image, record = result
+                meta.setdefault("extra", {})["inpainted"] = {"recipe": recipe.name, **record}
+                files["jpg"], files["json"] = encode_file("jpg", image), encode_file("json", meta)
+                counts["inpainted"] += 1
+                counts["decoys"] += len(record.get("decoys", []))
+            else:
+                counts["copied"] += 1
+            writer.write({"__key__": raw["__key__"], **files})
+            written += 1
+    tmp.replace(target)
+    shard = {**entry, "samples": written, "bytes": target.stat().st_size, "sha256": sha256_of(target)}
+    return {"shard": shard, "counts": counts, "failures": failures}
 
 
 def _twin_image(meta: dict, orig_jpg: bytes, inpaint, dilation: int, task) -> tuple[np.ndarray, dict] | Reject:

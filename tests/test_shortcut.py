@@ -100,7 +100,7 @@ def test_the_twin_has_the_sim_runs_keys_and_labels_and_an_inpainted_input(sim_ru
     run, originals = sim_run
     summary = inpainted_twin(run, build_recipe(decoys=1), tmp_path / "twin")
     assert (summary["inpainted"], summary["copied"], summary["failed"], summary["decoys"]) == (1, 1, 0, 1)
-    twin = list(wds.WebDataset(str(tmp_path / "twin/shards/val-000000.tar"), shardshuffle=False, empty_check=False))
+    twin = read_samples(tmp_path / "twin/shards/val-000000.tar")
     assert [s["__key__"] for s in twin] == ["two-vases", "out-of-view"]
     inpainted, copied = twin
     original = originals["out-of-view"]
@@ -178,3 +178,30 @@ def test_the_table_the_gap_and_the_goal():
     assert shortcut_table(reports)["goal"]["met"]  # 4 and 3 points behind
     reports[("inpainted", "empty")] = report("ie", scores(26.0, None))
     assert not shortcut_table(reports)["goal"]["met"]  # an undefined score cannot meet it
+
+
+def read_samples(shard) -> list[dict]:
+    return list(wds.WebDataset(str(shard), shardshuffle=False, empty_check=False))
+
+
+def test_an_interrupted_twin_redoes_only_the_shards_without_an_intact_marker(sim_run, tmp_path, monkeypatch):
+    import spfactory.shortcut as shortcut
+
+    run, _ = sim_run
+    recipe = build_recipe(decoys=1)
+    first = inpainted_twin(run, recipe, tmp_path / "twin")
+    shard = tmp_path / "twin/shards/val-000000.tar"
+    made, samples = shard.read_bytes(), read_samples(shard)
+    (tmp_path / "twin/twin.json").unlink()  # killed before the run's summary
+    (tmp_path / "twin/manifest.json").unlink()
+    redone = []
+    real = shortcut._twin_shard
+    monkeypatch.setattr(shortcut, "_twin_shard", lambda *a: redone.append(a[1]["path"]) or real(*a))
+    assert inpainted_twin(run, recipe, tmp_path / "twin") == first  # the same counts, from the marker
+    assert redone == [] and shard.read_bytes() == made
+    shard.write_bytes(made[:1000])  # a shard cut short: its marker no longer counts
+    assert inpainted_twin(run, recipe, tmp_path / "twin") == first
+    assert redone == ["shards/val-000000.tar"] and read_samples(shard) == samples  # (the tar headers' times differ)
+    other = build_recipe(decoys=0)  # another recipe: the twin is made again
+    assert inpainted_twin(run, other, tmp_path / "twin")["decoys"] == 0
+    assert redone == ["shards/val-000000.tar"] * 2
