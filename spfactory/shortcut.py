@@ -47,11 +47,11 @@ def inpainted_twin(sim_run: str | Path, recipe, output: str | Path) -> dict:
     counts = {"inpainted": 0, "copied": 0, "failed": 0, "decoys": 0}
     failures: list[str] = []
     shards = []
+    made_by = recipe_hash(recipe)  # a marker of another recipe's twin does not count
     for entry, path in zip(manifest["shards"], shard_paths(sim_run)):
         marker = output / STATE_DIR / f"twin-{Path(entry['path']).name}.json"
-        done = json.loads(marker.read_text()) if marker.exists() else None
-        made_by = recipe_hash(recipe)  # a marker of another recipe's twin does not count
-        if not (done and done["recipe_hash"] == made_by and intact(output / entry["path"], done["shard"]["bytes"])):
+        done = json.loads(marker.read_text()) if marker.exists() else None  # written atomically: whole or absent
+        if not (done and done.get("recipe_hash") == made_by and intact(output / entry["path"], done["shard"]["bytes"])):
             done = {"recipe_hash": made_by, **_twin_shard(path, entry, output, recipe, inpaint, dilation)}
             write_json_atomic(marker, done)
         shards.append(done["shard"])
