@@ -1,6 +1,7 @@
 """`make bench`: every figure as a ratio against a baseline run side by side in this script.
 
-Writes bench/results.json and prints it; `python bench/run.py NAME ...` runs only those. Goals: shard write+read >= 0.9 of raw webdataset;
+Writes bench/results.json and prints it; `python bench/run.py NAME ...` runs only those.
+Goals: shard write+read >= 0.9 of raw webdataset;
 render-sim >= 0.8 of a bare SAPIEN loop; download >= 1.0x img2dataset's images/s; peak memory
 flat when the input grows 10x (the LAION query's driver too); the query's selection >= 0.5x single-threaded
 DuckDB's rows/s and 2 workers >= 1.6x 1; build throughput per stage (where the time goes); the training

@@ -4,7 +4,7 @@
 # blobs), on 64 train homes (out/sim-train and out/sim-more: render both first,
 # `spfactory render-sim recipes/sim-train.yaml` and `recipes/sim-more.yaml`), for 4000 steps.
 # About 45 minutes on 2 quiet CPU cores (2.7x the frozen recipe's step). Validated on sim-train's
-# 8 held-out homes; then: spfactory eval recipes/eval-sim.yaml --set methods.clip_unet.checkpoint=...
+# 8 held-out homes; then: spfactory eval recipes/eval-sim.yaml --set methods.0.checkpoint=out/train-sim-ft/model
 base: train-sim.yaml
 name: train-sim-ft
 description: CLIP-UNet, fine-tuned EfficientNet-Lite0 encoder with an image skip, on 64 simulated homes, CPU.

@@ -21,6 +21,7 @@ from spfactory.core.recipe import RecipeError, recipe_hash
 from spfactory.core.sample import Reject, Sample
 
 TWIN_SEED_NAME = "inpainted-twin"
+TWIN_COUNTS = ("inpainted", "copied", "failed", "decoys")  # per shard and in the summary
 
 
 def inpainted_twin(sim_run: str | Path, recipe, output: str | Path) -> dict:
@@ -29,8 +30,8 @@ def inpainted_twin(sim_run: str | Path, recipe, output: str | Path) -> dict:
     masks, dilated by the recipe's segment `dilation`: what the ground-truth detect and segment give;
     the other objects in view are in the sample's objects too, as detect finds them, so decoys keep
     off them). A view with no target in view is copied as it is (nothing to remove). Each finished
-    shard gets a marker, so a rerun of the same recipe after an interruption redoes only the shards without an intact one.
-    Returns the summary also written to `output/twin.json`."""
+    shard gets a marker, so a rerun of the same recipe after an interruption redoes only the shards
+    without an intact one. Returns the summary also written to `output/twin.json`."""
     from spfactory.core.output import STATE_DIR, intact, write_json_atomic
     from spfactory.data import shard_paths
 
@@ -44,7 +45,7 @@ def inpainted_twin(sim_run: str | Path, recipe, output: str | Path) -> dict:
     inpaint.setup()
     manifest = json.loads((sim_run / "manifest.json").read_text())
     (output / "shards").mkdir(parents=True, exist_ok=True)
-    counts = {"inpainted": 0, "copied": 0, "failed": 0, "decoys": 0}
+    counts = dict.fromkeys(TWIN_COUNTS, 0)
     failures: list[str] = []
     shards = []
     made_by = recipe_hash(recipe)  # a marker of another recipe's twin does not count
@@ -55,7 +56,7 @@ def inpainted_twin(sim_run: str | Path, recipe, output: str | Path) -> dict:
             done = {"recipe_hash": made_by, **_twin_shard(path, entry, output, recipe, inpaint, dilation)}
             write_json_atomic(marker, done)
         shards.append(done["shard"])
-        counts = {name: counts[name] + done["counts"][name] for name in counts}
+        counts = {name: counts[name] + done["counts"][name] for name in TWIN_COUNTS}
         failures += done["failures"]
     summary = {"sim_run": str(sim_run), "recipe": recipe.name, "dilation": dilation, **counts, "failures": failures}
     manifest.update(shards=shards, inpainted_twin=summary)
@@ -74,7 +75,7 @@ def _twin_shard(path: str, entry: dict, output: Path, recipe, inpaint, dilation:
     target = output / entry["path"]
     tmp = target.with_suffix(".tar.tmp")
     task = Task(TWIN_SEED_NAME, entry["split"], [], seed=recipe.seed)
-    counts = {"inpainted": 0, "copied": 0, "failed": 0, "decoys": 0}
+    counts = dict.fromkeys(TWIN_COUNTS, 0)
     failures, written = [], 0
     with wds.TarWriter(str(tmp)) as writer:
         for raw in wds.WebDataset(path, shardshuffle=False, empty_check=False):
