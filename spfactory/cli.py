@@ -24,7 +24,10 @@ app = typer.Typer(
 RecipeArg = Annotated[Path, typer.Argument(help="recipe YAML file, e.g. recipes/sim-demo.yaml", show_default=False)]
 SetOption = Annotated[
     list[str] | None,
-    typer.Option("--set", help="override a recipe key, e.g. --set seed=3 --set stages.render_polar.width=640"),
+    typer.Option(
+        "--set",
+        help="override a recipe key, e.g. --set seed=3 --set stages.render_views.width=640 (list items by index or by name)",
+    ),
 ]
 ExecutorOption = Annotated[
     str | None,

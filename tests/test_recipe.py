@@ -95,12 +95,38 @@ def test_set_overrides_by_path_stage_name_and_index(tmp_path):
     assert (recipe.seed, recipe.stages[0].size, recipe.stages[1].max_fraction) == (3, 32, 0.5)
     assert recipe.executor.workers == 2
     raw = json.loads(json.dumps(SYNTHETIC_RECIPE))
-    with pytest.raises(RecipeError, match="no stage named 'nope'; the recipe's stages: draw_tabletop, object_area"):
+    with pytest.raises(RecipeError, match="stages has no item named 'nope'; its items: draw_tabletop, object_area"):
         apply_override(raw, "stages.nope.size=3")
     with pytest.raises(RecipeError, match="expected KEY.PATH=VALUE"):
         apply_override(raw, "seed")
     with pytest.raises(RecipeError, match="index 5 is out of range: the list has 2 items"):
         apply_override(raw, "stages.5.size=3")
+
+
+def test_set_addresses_eval_methods_by_name_and_says_when_a_name_is_ambiguous_or_missing():
+    raw = {
+        "methods": [
+            {"method": "clip_unet", "checkpoint": "a"},
+            {"method": "prior_detector", "priors": "table6"},
+            {"method": "prior_detector", "priors": "table5"},
+        ],
+        "data": {"path": ["x", "y"]},
+    }
+    apply_override(raw, "methods.clip_unet.checkpoint=out/model")
+    apply_override(raw, "methods.2.priors=table6")
+    assert raw["methods"][0]["checkpoint"] == "out/model" and raw["methods"][2]["priors"] == "table6"
+    with pytest.raises(RecipeError, match=r"2 items of methods are named 'prior_detector' \(indexes 1, 2\)"):
+        apply_override(raw, "methods.prior_detector.priors=table5")
+    with pytest.raises(
+        RecipeError, match=r"methods has no item named 'centre'; its items: clip_unet, prior_detector, "
+    ):
+        apply_override(raw, "methods.centre.fraction=0.1")
+    with pytest.raises(
+        RecipeError, match=r"data.path is a list whose items have no names; address them by index \(0-1\)"
+    ):
+        apply_override(raw, "data.path.first=z")
+    apply_override(raw, "data.path.1=z")
+    assert raw["data"]["path"] == ["x", "z"]
 
 
 def test_a_folder_instead_of_a_recipe(tmp_path):

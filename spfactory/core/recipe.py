@@ -132,7 +132,7 @@ def recipe_schema() -> dict:
 def apply_override(raw: dict, assignment: str) -> None:
     """Apply one `--set a.b.c=value` (value parsed as YAML) to a raw recipe dict in place.
 
-    List items are addressed by index or, for `stages`, by stage name."""
+    List items are addressed by index or by name: a stage's `stage`, an eval method's `method`."""
     if "=" not in assignment:
         raise RecipeError(f"--set {assignment!r}: expected KEY.PATH=VALUE, e.g. --set seed=3")
     path, text = assignment.split("=", 1)
@@ -145,7 +145,7 @@ def apply_override(raw: dict, assignment: str) -> None:
     for i, key in enumerate(keys):
         last = i == len(keys) - 1
         if isinstance(node, list):
-            index = _list_index(node, key, path)
+            index = _list_index(node, key, path, ".".join(keys[:i]))
             if last:
                 node[index] = value
             node = node[index]
@@ -158,18 +158,40 @@ def apply_override(raw: dict, assignment: str) -> None:
             raise RecipeError(f"--set {path}: {'.'.join(keys[:i])} is a value, not a section")
 
 
-def _list_index(items: list, key: str, path: str) -> int:
+# The key that names a list item for `--set`: a dataset recipe's stages, an eval recipe's methods.
+ITEM_NAME_KEYS = ("stage", "method")
+
+
+def _list_index(items: list, key: str, path: str, list_path: str) -> int:
     if key.lstrip("-").isdigit():
         if not -len(items) <= int(key) < len(items):
             raise RecipeError(f"--set {path}: index {key} is out of range: the list has {len(items)} items")
         return int(key)
-    names = [item.get("stage") if isinstance(item, dict) else None for item in items]
+    if not items:
+        raise RecipeError(f"--set {path}: {list_path} is an empty list")
+    names = [_item_name(item) for item in items]
+    if not any(names):
+        raise RecipeError(
+            f"--set {path}: {list_path} is a list whose items have no names; address them by index (0-{len(items) - 1})"
+        )
     named = [i for i, name in enumerate(names) if name == key]
     if not named:
-        raise RecipeError(f"--set {path}: no stage named {key!r}; the recipe's stages: {', '.join(map(str, names))}")
+        raise RecipeError(
+            f"--set {path}: {list_path} has no item named {key!r}; its items: {', '.join(map(str, names))} "
+            f"(or use an index, 0-{len(items) - 1})"
+        )
     if len(named) > 1:
-        raise RecipeError(f"--set {path}: {len(named)} stages are named {key!r}; use the index of the one you mean")
+        raise RecipeError(
+            f"--set {path}: {len(named)} items of {list_path} are named {key!r} (indexes "
+            f"{', '.join(map(str, named))}); use the index of the one you mean"
+        )
     return named[0]
+
+
+def _item_name(item: Any) -> str | None:
+    if isinstance(item, dict):
+        return next((item[k] for k in ITEM_NAME_KEYS if isinstance(item.get(k), str)), None)
+    return None
 
 
 def read_recipe_yaml(path: str | Path, overrides: tuple[str, ...] | list[str] = ()) -> dict:
