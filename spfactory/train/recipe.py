@@ -152,6 +152,12 @@ class TrainRecipe(Params):
     resume: str | None = Field(
         "auto", description="auto: continue from the latest checkpoint in output; a checkpoint folder; null: never"
     )
+    init: str | None = Field(
+        None,
+        description="fine-tune a trained model: start from the weights of this model folder (e.g. "
+        "out/train-sim/model; its architecture must be the recipe's model), with a fresh optimizer, schedule "
+        "and step count (null: a new model)",
+    )
     data: DataConfig
     model: ModelConfig = ModelConfig()
     augment: AugmentConfig = AugmentConfig()

@@ -124,6 +124,8 @@ class Trainer:
         self.output = Path(recipe.output)
         torch.manual_seed(recipe.seed)
         self.model = CLIPUNet(recipe.model).to(self.where.device)
+        if recipe.init is not None:  # fine-tuning a trained model; a resumed checkpoint then replaces these weights
+            load_weights(self.model, recipe.init)
         self.net: torch.nn.Module = self.model
         if self.where.world > 1:
             ids = [self.where.device.index] if self.where.device.type == "cuda" else None
@@ -319,6 +321,7 @@ class Trainer:
             "data": self.recipe.data.path,
             "split": self.recipe.data.split,
             "seed": self.recipe.seed,
+            "init": self.recipe.init,
         }
 
 

@@ -240,3 +240,22 @@ def test_a_fine_tuned_backbone_trains_at_its_share_of_the_lr(synthetic_run, tmp_
     assert (logit - logit_before).abs().max().item() == pytest.approx(0.01, rel=0.05)
     frozen = Trainer(recipe(tmp_path / "frozen", synthetic_run, model={"image_encoder": {**lite, "frozen": True}}))
     assert len(frozen.optimizer.param_groups) == 1  # nothing of the backbone trains: one group, as before
+
+
+def test_init_fine_tunes_a_trained_model_with_a_fresh_optimizer_and_schedule(synthetic_run, tmp_path):
+    first = tmp_path / "first"
+    train(recipe(first, synthetic_run, steps=4, checkpoint_every=4), progress=False)
+    trained = from_pretrained(first / "model").state_dict()
+    fresh = Trainer(recipe(tmp_path / "fresh", synthetic_run))
+    started = Trainer(recipe(tmp_path / "tuned", synthetic_run, init=str(first / "model")))
+    assert started.step == 0 and not started.optimizer.state_dict()["state"]
+    assert all(torch.equal(trained[k], v) for k, v in started.model.state_dict().items() if k in trained)
+    assert not all(torch.equal(trained[k], v) for k, v in fresh.model.state_dict().items() if k in trained)
+    summary = train(recipe(tmp_path / "tuned", synthetic_run, steps=3, init=str(first / "model")), progress=False)
+    assert summary["start_step"] == 0 and summary["steps"] == 3
+    provenance = json.loads((tmp_path / "tuned" / "model" / "config.json").read_text())["train"]
+    assert provenance["init"] == str(first / "model") and provenance["step"] == 3
+    with pytest.raises(ModelError, match=r"decoder: \[16, 16, 8, 8\] in the checkpoint, \[32, 16, 8, 8\] asked"):
+        Trainer(recipe(tmp_path / "wider", synthetic_run, init=str(first / "model"), model={"decoder": [32, 16, 8, 8]}))
+    with pytest.raises(ModelError, match="no such folder"):
+        Trainer(recipe(tmp_path / "missing", synthetic_run, init=str(tmp_path / "nope")))
