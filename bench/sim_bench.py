@@ -1,9 +1,9 @@
 """render-sim against a bare SAPIEN loop doing the same renders.
 
 Both sides build and settle the same scenes. The baseline then drives SAPIEN's camera
-directly: the same poses (polar candidates with their coverage check, and the frontier
-frames render-sim wrote), the same pictures (colour, position, segmentation, normals), the
-render without the hidden objects for every kept view. render-sim adds exploration, label
+directly: the same poses (polar candidates, aimed off-centre with the same draws, with their
+coverage check; the frontier frames render-sim wrote), the same pictures (colour, position,
+segmentation, normals), the render without every instance of the category for every kept view. render-sim adds exploration, label
 mapping, placement / geometry / reachability labels, RLE, encoding, schema checks and shard
 writing on top. Also reported: where render-sim's time goes, and the projected wall time of
 recipes/hssd-like.yaml from the measured samples per scene and per second."""
@@ -25,9 +25,9 @@ from spfactory.core.recipe import validate_recipe
 from spfactory.core.run import run_recipe
 from spfactory.data import shard_paths
 from spfactory.sim.render.world import SimWorld, sapien_from_opencv_pose
-from spfactory.sim.scene import object_label
+from spfactory.sim.scene import object_label, scene_rng
 from spfactory.sim.scenes.sources import scene_source
-from spfactory.sim.views.viewpoints import camera_inside_free_space, polar_viewpoints
+from spfactory.sim.views.viewpoints import aim_off_centre, camera_inside_free_space, polar_viewpoints
 
 PICTURES = ("Color", "Position", "Segmentation", "Normal")
 ROOT = Path(__file__).resolve().parents[1]
@@ -93,18 +93,24 @@ def bare_sapien_loop(recipe, frontier: dict[str, list]) -> int:
         world = SimWorld(spec, params.width, params.height, params.fov_deg)
         states = world.settle(params.settle_seconds)
         camera = _Camera(world)
+        aims = scene_rng(scene_id, recipe.seed, stream=3)  # render-sim's off-centre aims, drawn alike
         for obj in spec.objects:
-            if not states[obj.id].resting:
+            if obj.category not in recipe.categories or not states[obj.id].resting:
                 continue
             centroid = states[obj.id].pose[:3, 3] + [0.0, 0.0, obj.size[2] / 2]
+            every_instance = [o.id for o in spec.objects if o.category == obj.category]
             for _, _, view in polar_viewpoints(centroid, polar.radii, polar.theta_step_deg, polar.camera_height):
+                offset = aims.uniform(-polar.aim_spread, polar.aim_spread, 2)
                 if not camera_inside_free_space(view[:3, 3], spec):
                     continue
+                if polar.aim_spread > 0:
+                    view = aim_off_centre(view, centroid, offset, params.fov_deg, params.width / params.height)
                 segmentation = camera.take(view)["Segmentation"]
-                if (world._label_lut[segmentation[..., 1]] == object_label(obj.id)).mean() < polar.min_coverage:
+                coverage = (world._label_lut[segmentation[..., 1]] == object_label(obj.id)).mean()
+                if coverage < polar.min_coverage or coverage == 0:
                     continue
                 camera.camera.get_picture("Color")  # the image with the object, from the same picture
-                camera.take(view, [obj.id], PICTURES)
+                camera.take(view, every_instance, PICTURES)
                 kept += 1
         last = None
         for pose, category in frontier.get(scene_id, []):
