@@ -16,25 +16,33 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-BASELINE = [sys.executable, "-c", "import typer, pydantic, yaml, numpy"]
+# Each command writes its own peak RSS (VmHWM) on exit to the file $SPFACTORY_BENCH_PEAK names. Not ru_maxrss:
+# Linux carries that over from the forking parent across exec, and `make bench`'s parent holds SAPIEN and torch.
+PEAK = (
+    "import atexit, os\n"
+    "atexit.register(lambda: open(os.environ['SPFACTORY_BENCH_PEAK'], 'w').write(next(line.split()[1] for line "
+    "in open('/proc/self/status') if line.startswith('VmHWM'))))\n"
+)
+CLI = "import runpy, sys\nsys.argv = ['spfactory', *{args!r}]\nrunpy.run_module('spfactory', run_name='__main__')"
+BASELINE = [sys.executable, "-c", PEAK + "import typer, pydantic, yaml, numpy"]
 COMMANDS = {
-    "help": [sys.executable, "-m", "spfactory", "--help"],
-    "validate": [sys.executable, "-m", "spfactory", "validate", "recipes/sim-demo.yaml"],
+    "help": [sys.executable, "-c", PEAK + CLI.format(args=["--help"])],
+    "validate": [sys.executable, "-c", PEAK + CLI.format(args=["validate", "recipes/sim-demo.yaml"])],
 }
 
 
 def measure(argv: list[str], env: dict[str, str]) -> tuple[float, float]:
     """Wall seconds and peak RSS (MB) of one run of `argv`, in the repository root."""
-    with tempfile.TemporaryFile() as errors:
+    with tempfile.TemporaryFile() as errors, tempfile.NamedTemporaryFile("r") as peak:
         start = time.perf_counter()
-        process = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=errors, env=env)
-        _, status, usage = os.wait4(process.pid, 0)  # this child's own rusage, not every child's so far
+        done = subprocess.run(
+            argv, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=errors, env={**env, "SPFACTORY_BENCH_PEAK": peak.name}
+        )
         seconds = time.perf_counter() - start
-        process.returncode = os.waitstatus_to_exitcode(status)
-        if process.returncode:
+        if done.returncode:
             errors.seek(0)
             raise RuntimeError(f"{' '.join(argv[1:])} failed: {errors.read().decode()[-2000:]}")
-    return seconds, usage.ru_maxrss / 1024  # Linux: kilobytes
+        return seconds, int(peak.read()) / 1024  # kilobytes
 
 
 def run(repeats: int = 5) -> dict:
@@ -51,7 +59,7 @@ def run(repeats: int = 5) -> dict:
     seconds = {name: statistics.median(s for s, _ in values) for name, values in runs.items()}
     megabytes = {name: statistics.median(m for _, m in values) for name, values in runs.items()}
     return {
-        "baseline": " ".join(BASELINE[1:]),
+        "baseline": 'python -c "import typer, pydantic, yaml, numpy"',
         "seconds": {name: round(value, 3) for name, value in seconds.items()},
         "peak_rss_mb": {name: round(value, 1) for name, value in megabytes.items()},
         "time_ratio": {name: round(seconds[name] / seconds["baseline"], 2) for name in COMMANDS},
