@@ -137,6 +137,14 @@ def test_eval_embodied_writes_a_report_and_a_gif(tmp_path):
     )
 
 
+def test_the_many_homes_recipe_is_the_demo_robot_in_30_three_room_homes():
+    recipes = Path(__file__).parents[2] / "recipes"
+    demo, homes = (load_embodied_recipe(recipes / f"embodied-{name}.yaml") for name in ("demo", "homes"))
+    assert (homes.scenes.count, homes.scenes.rooms, homes.episodes) == (30, 3, 30)
+    assert (homes.env, homes.policy, homes.categories) == (demo.env, demo.policy, demo.categories)
+    assert homes.scenes.prefix != demo.scenes.prefix  # its homes are not the demo's
+
+
 def test_the_demo_recipe_loads_and_the_cli_runs_it(tmp_path):
     from typer.testing import CliRunner
 
