@@ -10,6 +10,7 @@ data path >= 2x what a step consumes, and a training step >= 0.9 of a bare PyTor
 
 from __future__ import annotations
 
+import importlib
 import json
 import sys
 import time
@@ -18,26 +19,18 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-import build_bench  # noqa: E402
-import download_bench  # noqa: E402
-import embodied_bench  # noqa: E402
-import memory_bench  # noqa: E402
-import query_bench  # noqa: E402
-import shards_bench  # noqa: E402
-import sim_bench  # noqa: E402
-import startup_bench  # noqa: E402
-import train_bench  # noqa: E402
-
+# Each bench's module is imported only when it runs: worker processes started with spawn import this
+# file again, and importing every bench here (SAPIEN, torch) cost each query worker seconds.
 BENCHES = {
-    "startup": startup_bench.run,
-    "shards": shards_bench.run,
-    "render_sim": sim_bench.run,
-    "download": download_bench.run,
-    "query": query_bench.run,
-    "build": build_bench.run,
-    "memory": memory_bench.run,
-    "train": train_bench.run,
-    "embodied": embodied_bench.run,
+    "startup": "startup_bench",
+    "shards": "shards_bench",
+    "render_sim": "sim_bench",
+    "download": "download_bench",
+    "query": "query_bench",
+    "build": "build_bench",
+    "memory": "memory_bench",
+    "train": "train_bench",
+    "embodied": "embodied_bench",
 }
 
 
@@ -55,7 +48,7 @@ def main(names: list[str]) -> None:
         start = time.perf_counter()
         print(f"bench {name} ...", file=sys.stderr, flush=True)
         try:
-            results[name] = BENCHES[name]()
+            results[name] = importlib.import_module(BENCHES[name]).run()
         except Exception as error:  # one broken bench must not cost the others' figures
             results[name] = {"error": f"{type(error).__name__}: {error}"}
             failed.append(name)
