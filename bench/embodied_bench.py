@@ -29,6 +29,7 @@ def run(episodes: int = 4, sizes: tuple[tuple[int, int], ...] = ((320, 240), (64
             scenes={"count": episodes, "objects_per_scene": 4},
             env={"width": width, "height": height},
         )
+        _bare_renders(recipe, width, height, rounds=1, frames=1)  # compile the shaders before timing (once per process)
         start = time.perf_counter()
         rows = [run_episode(recipe, i) for i in range(episodes)]
         total = time.perf_counter() - start
