@@ -97,7 +97,7 @@ def load_weights(model: CLIPUNet, folder: str | Path) -> None:
         raise ModelError(
             f"checkpoint {folder} has another architecture than the model asked for:\n  "
             + "\n  ".join(differences)
-            + "\n(train a new model in another output folder, or make the recipe's model match)"
+            + "\n(make the recipe's model match it, or start elsewhere: another output folder for resume, another model for init)"
         )
     weights_path = folder / WEIGHTS
     if not weights_path.is_file():
