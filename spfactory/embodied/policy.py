@@ -9,7 +9,7 @@
    path on the occupancy grid to the nearest navigable cell within `approach_reach` of it,
    followed with the discrete actions.
 4. Place: a panoramic turn until valid non-floor SP points at a height the lift reaches have
-   been seen near the base (any frame's: the voxel map); the largest flat slab of them (neighbouring cells within 3 cm in height); approach
+   been seen near the base (any frame's: the voxel map, in the SP map's cells); the largest flat slab of them (neighbouring cells within 3 cm in height); approach
    until, after at most a half turn of 30-degree steps, the arm reaches well inside the slab
    with at most 38.5 cm of extension and the held object's way there is clear; face it (turn),
    look at it (head pan / tilt), IK to 15 cm above the point (more for an object taller than
@@ -224,6 +224,15 @@ class PlacePolicy:
         (0: any predicted point, the paper's map)."""
         return (self.sp_count > 0) & (self.sp_count >= self.config.sp_min_share * self.seen_count)
 
+    def on_sp_map(self, points: np.ndarray) -> np.ndarray:
+        """(n,) whether world points (n, 3) lie in cells of the SP map (`sp_cells`)."""
+        grid = self.env.grid
+        cells = grid.world_to_cell(points[:, :2])
+        inside = grid.in_bounds(cells)
+        on = np.zeros(len(points), bool)
+        on[inside] = self.sp_cells()[tuple(cells[inside].T)]
+        return on
+
     def _navigation_goal(self) -> np.ndarray:
         """(k, 2) goal cells: the navigable cells within approach_reach of the largest SP region."""
         labels, n = ndimage.label(self.sp_cells(), structure=_EIGHT)
@@ -307,12 +316,14 @@ class PlacePolicy:
         return True, None, ""
 
     def _find_slab(self) -> Slab:
-        """Panoramic turn until valid non-floor SP points have been seen within slab_range of the
-        base (this frame or earlier ones: the voxel map); their largest flat slab."""
+        """Panoramic turn until valid non-floor SP points of the SP map's cells have been seen within
+        slab_range of the base (this frame or earlier ones: the voxel map); their largest flat slab.
+        The map's rule holds here as in navigation: a receptacle next to the goal that the model
+        painted in a few views only must not take the object."""
         for _ in range(round(360 / TURN_STEP_DEG) + 1):
             points = np.unique(np.vstack(self.cloud), axis=0)
             near = np.linalg.norm(points[:, :2] - self.env.base[:2], axis=1) <= SLAB_RANGE
-            slab = self._largest_slab(points[near])
+            slab = self._largest_slab(points[near & self.on_sp_map(points)])
             if slab is not None:
                 return slab
             self._act(Action.TURN_LEFT)

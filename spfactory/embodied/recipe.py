@@ -53,8 +53,8 @@ class PolicyConfig(Params):
         ge=0,
         le=1,
         description="a cell of the SP map counts when at least this share of the points seen in it were "
-        "predicted SP (0: any predicted point, the paper's map); 0.5 keeps a model's occasional false "
-        "positive on a large surface, seen in many frames, from winning the navigation",
+        "predicted SP (0: any predicted point, the paper's map); 0.8 (the demo recipe's) keeps a receptacle "
+        "that a learned model paints in some views and not in others from winning the navigation",
     )
 
 

@@ -107,6 +107,25 @@ def test_the_largest_flat_slab_is_the_big_board_not_the_small_one(kinematics):
     assert 0 < depth[1] <= 0.03 and depth[2] == 0 and depth[3] == 0  # its edge; off it; the small board
 
 
+def test_the_slab_search_keeps_to_the_sp_maps_cells(kinematics):
+    env = _env(kinematics)
+    x, y = env.base[:2]
+    g = np.stack(np.meshgrid(np.arange(0.0, 0.40, 0.02), np.arange(0.0, 0.40, 0.02)), -1).reshape(-1, 2)
+    wide = np.column_stack([g + [x + 0.3, y + 0.3], np.full(len(g), 0.50)])  # 40 x 40 cm, painted in 3 of 10 views
+    narrow = np.column_stack([g[g.max(1) < 0.2] + [x - 0.6, y - 0.5], np.full(100, 0.70)])  # 20 x 20 cm, in all 10
+    for share, height in ((0.0, 0.50), (0.8, 0.70)):
+        policy = PlacePolicy(env, _oracle, PolicyConfig(explore_steps=0, max_steps=300, sp_min_share=share))
+        policy.cloud = [wide, narrow]
+        for board, painted in ((wide, 3), (narrow, 10)):
+            cells = np.unique(env.grid.world_to_cell(board[:, :2]), axis=0)
+            policy.seen_count[tuple(cells.T)] = 10
+            policy.sp_count[tuple(cells.T)] = painted
+        np.testing.assert_array_equal(policy.on_sp_map(wide), np.full(len(wide), share == 0.0))
+        slab = policy._find_slab()
+        assert env.steps == 0  # found without turning
+        assert slab.point(slab.centre)[2] == pytest.approx(height)  # the paper's map: the larger board
+
+
 def test_eval_embodied_writes_a_report_and_a_gif(tmp_path):
     recipe = EmbodiedRecipe(
         name="embodied-test",
