@@ -5,8 +5,9 @@ directly: the same poses (polar candidates, aimed off-centre with the same draws
 coverage check; the frontier frames render-sim wrote), the same pictures (colour, position,
 segmentation, normals), the render without every instance of the category for every kept
 view. render-sim adds exploration, label mapping, placement / geometry / reachability labels,
-RLE, encoding, schema checks and shard writing on top. Also reported: where render-sim's time goes, and the projected wall time of
-recipes/hssd-like.yaml from the measured samples per scene and per second."""
+RLE, encoding, schema checks and shard writing on top. Also reported: where render-sim's time
+goes, and the projected wall time of recipes/hssd-like.yaml from the measured samples per scene
+and per second."""
 
 from __future__ import annotations
 

@@ -123,7 +123,8 @@ def test_the_slab_search_keeps_to_the_sp_maps_cells(kinematics):
         np.testing.assert_array_equal(policy.on_sp_map(wide), np.full(len(wide), share == 0.0))
         slab = policy._find_slab()
         assert env.steps == 0  # found without turning
-        assert slab.point(slab.centre)[2] == pytest.approx(height)  # the paper's map: the larger board
+        # share 0 (the paper's map): the larger board; 0.8: the board painted in every view
+        assert slab.point(slab.centre)[2] == pytest.approx(height)
 
 
 def test_eval_embodied_writes_a_report_and_a_gif(tmp_path):
