@@ -4,6 +4,8 @@
 # The centre ellipse's 5% is fixed, not tuned on these results. Prior+Detector with Table 5 priors
 # and the oracle detector predicts the metric's own labels: it is what a perfect segmenter of the
 # valid surfaces would score, an upper bound, not a baseline.
+# `--set methods.0.surfaces_only=true` keeps the model's mask to upward-facing surfaces, as Prior+Detector's
+# mask is (the same geometry for both; TrP +2-3 in docs/train-eval.md, RSP and RSR unchanged).
 # The VLM baselines need an OpenAI-compatible server: add e.g.
 #   - {method: vlm, prompt: gpt4v, base_url: http://localhost:8000/v1, model: llava-hf/llava-1.5-7b-hf}
 name: eval-sim

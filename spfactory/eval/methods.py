@@ -4,7 +4,8 @@ Each method is a class registered with `@register("method")`: it turns a list of
 (`spfactory.data` dicts) into one binary mask per sample, at the sample's resolution. Its recipe
 entry (`methods:` in an eval recipe) is its Params, picked by `method:` (its name).
 
-- clip_unet:       a checkpoint folder written by `spfactory train`; sigmoid > threshold.
+- clip_unet:       a checkpoint folder written by `spfactory train`; sigmoid > threshold, optionally
+                   restricted to upward-facing surfaces as Prior+Detector's mask is (`surfaces_only`).
 - prior_detector:  receptacle priors (appendix Table 6, or Table 5) + a detector of receptacles:
                    `oracle` (sim: the sample's own receptacle masks) or a build detector (owlv2,
                    owlvit, grounding-dino: boxes, for real images). Mask = union of the detected
@@ -48,6 +49,13 @@ class MethodParams(Params):
     label: str | None = Field(None, description="the report's name for this method")
 
 
+def on_upward_surfaces(mask: np.ndarray, sample: dict) -> np.ndarray:
+    """The mask where the sample's surfaces face up (`upward_surface`); the mask itself when the sample
+    has no way to tell (a real image without depth)."""
+    surface = upward_surface(sample)
+    return mask if surface is None else mask & surface
+
+
 class Method:
     """An SP method: decoded samples in, one bool mask per sample (at the sample's resolution) out."""
 
@@ -72,6 +80,11 @@ class Method:
 class ClipUNetParams(MethodParams):
     checkpoint: str = Field(description="a model folder written by spfactory train (e.g. out/train-sim/model)")
     threshold: float = Field(0.5, gt=0, lt=1, description="a pixel is predicted where sigmoid(logit) > threshold")
+    surfaces_only: bool = Field(
+        False,
+        description="keep the mask only on upward-facing surfaces where the sample has them (surface.png, or "
+        "depth and camera), as Prior+Detector does: the same geometry for both; off, the model's own mask",
+    )
     batch_size: int = Field(16, ge=1, description="images per forward pass")
     device: Device = Field("auto", description="auto (CUDA when available), cpu or cuda")
 
@@ -124,7 +137,10 @@ class ClipUNet(Method):
     def predict(self, samples: list[dict]) -> list[np.ndarray]:
         cut = float(np.log(self.params.threshold / (1 - self.params.threshold)))  # sigmoid(x) > t <=> x > logit(t)
         logits = self.logits([s["image"] for s in samples], [s["category"] for s in samples])
-        return [logit > cut for logit in logits]
+        masks = [logit > cut for logit in logits]
+        if self.params.surfaces_only:
+            masks = [on_upward_surfaces(mask, sample) for mask, sample in zip(masks, samples)]
+        return masks
 
 
 def _tensor(image: np.ndarray, size: list[int]) -> torch.Tensor:
@@ -215,8 +231,7 @@ class PriorDetector(Method):
             for category, region in receptacles:
                 if category in valid:
                     mask |= region
-            surface = upward_surface(sample) if self.params.surfaces_only else None
-            predictions.append(mask & surface if surface is not None else mask)
+            predictions.append(on_upward_surfaces(mask, sample) if self.params.surfaces_only else mask)
         return predictions
 
 

@@ -242,6 +242,27 @@ def test_clip_unet_method_predicts_images_of_any_sizes_at_their_own_size(tmp_pat
         assert [m.shape for m in masks] == shapes and all(m.dtype == bool for m in masks)
 
 
+def test_clip_unet_on_upward_surfaces_keeps_its_mask_where_surfaces_face_up(tmp_path):
+    import torch
+
+    from spfactory.eval.methods import ClipUNet, ClipUNetParams
+    from spfactory.model import CLIPUNet, ModelConfig, save_pretrained
+    from tests.model.test_model import TINY
+
+    net = CLIPUNet(ModelConfig(**TINY))
+    with torch.no_grad():  # a model that places the vase on every pixel
+        net.logit.weight.zero_()
+        net.logit.bias.fill_(10.0)
+    folder = save_pretrained(net, tmp_path / "everywhere")
+    vase = sample("vase", VASE_ON_TABLE)
+    everywhere = ClipUNet(ClipUNetParams(checkpoint=str(folder))).predict([vase])[0]
+    assert everywhere.all()
+    on_surfaces = ClipUNet(ClipUNetParams(checkpoint=str(folder), surfaces_only=True))
+    assert np.array_equal(on_surfaces.predict([vase])[0], vase["surface"])  # table top, bed top, floor
+    photo = {key: vase[key] for key in ("key", "image", "category", "target")}  # no surface.png, no depth
+    assert on_surfaces.predict([photo])[0].all()
+
+
 def test_save_predictions_writes_every_input_and_mask_losslessly(tmp_path):
     from spfactory.eval.predictions import file_name, read_predictions
 
