@@ -6,6 +6,7 @@
 #   spfactory eval-embodied recipes/embodied-homes.yaml                      # the oracle
 #   spfactory eval-embodied recipes/embodied-homes.yaml --set predictor.method=clip_unet \
 #     --set predictor.checkpoint=out/train-sim-ft/model --set output=out/embodied-homes-clip-unet
+# A second held-out set of 30 homes: --set seed=7 --set scenes.prefix=homesb (docs/embodied.md#results).
 base: embodied-demo.yaml
 name: embodied-homes
 description: Oracle-SP embodied placement in 30 procedural 3-room homes, one episode each; 9-12 minutes on 2 cores.
