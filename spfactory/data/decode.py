@@ -25,6 +25,12 @@ def _rgb(data: bytes) -> np.ndarray:
     return np.ascontiguousarray(_image(data, cv2.IMREAD_COLOR)[..., ::-1])
 
 
+def category_of(meta: dict) -> str | None:
+    """The category a sample asks about: its own, or its first object's (None: no object)."""
+    objects = meta.get("objects") or []
+    return meta.get("category") or (objects[0]["category"] if objects else None)
+
+
 def decode_sample(raw: dict, as_tensors: bool = False, pictures_only: bool = False) -> dict:
     """Decode a WebDataset sample dict ({"__key__", "jpg", "json", ...: bytes}) to arrays.
 
@@ -50,7 +56,7 @@ def decode_sample(raw: dict, as_tensors: bool = False, pictures_only: bool = Fal
         "image": image,
         "image_with_object": _rgb(raw["orig.jpg"]) if "orig.jpg" in raw else None,
         "target": target,
-        "category": meta.get("category") or (objects[0]["category"] if objects else None),
+        "category": category_of(meta),
         "objects": objects,
         "receptacles": meta.get("receptacles", []),
         "receptacle_ids": _image(raw["receptacles.png"]) if "receptacles.png" in raw else None,

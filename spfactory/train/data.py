@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import json
 import random
-from collections.abc import Callable, Iterator
+import tarfile
+from collections import Counter
+from collections.abc import Callable, Iterable, Iterator
 from typing import NamedTuple
 
 import cv2
@@ -19,6 +21,7 @@ import torch
 import webdataset as wds
 
 from spfactory.data import SPDataset, decode_sample
+from spfactory.data.decode import category_of
 from spfactory.data.targets import TARGET_KINDS, UNLABELLED, receptacle_classes, target_of
 from spfactory.train.augment import augment, resize_mask
 from spfactory.train.recipe import AugmentConfig
@@ -52,20 +55,78 @@ def decode_or_skip(raw: dict, drop: tuple[str, ...] = ()) -> dict | Skipped:
     return sample
 
 
+COUNTED_SAMPLES = 20_000  # category_counts reads at most this many samples' JSON: a few seconds, at any scale
+
+
+def category_counts(shards: list[str], limit: int = COUNTED_SAMPLES) -> Counter:
+    """Samples per category in `shards`, from their JSON files only (tarfile seeks past the
+    pictures). Over `limit` samples it stops: the shards are read in a seeded random order, so a
+    large run gives an estimate from shards of all its parts. A shard that cannot be read is left
+    out (training reports it when it gets there)."""
+    counts: Counter = Counter()
+    for shard in random.Random(0).sample(shards, len(shards)):
+        try:
+            with tarfile.open(shard) as tar:
+                for member in tar:
+                    if member.name.rsplit("/", 1)[-1].partition(".")[2] == "json":  # <key>.json, as webdataset names it
+                        counts[_category_in(tar.extractfile(member).read())] += 1
+        except (OSError, tarfile.TarError):
+            continue
+        if counts.total() >= limit:
+            break
+    counts.pop(None, None)  # samples without an object are skipped in training anyway
+    return counts
+
+
+def _category_in(data: bytes) -> str | None:
+    """The category of a sample's JSON; None for none or a broken JSON."""
+    try:
+        return category_of(json.loads(data))
+    except (ValueError, KeyError, TypeError, AttributeError):  # a broken JSON: skipped in training too
+        return None
+
+
+def category_repeats(counts: Counter, balance: float) -> dict[str, float]:
+    """How often each category's samples are seen in an epoch: (n_most / n)^balance, where n_most
+    is the count of the most frequent category. balance 0: as the data comes (1 for every
+    category); 1: every category equally often; 0.5: halfway on a log scale."""
+    if not counts or balance == 0:
+        return {}
+    most = max(counts.values())
+    return {category: (most / n) ** balance for category, n in sorted(counts.items())}
+
+
+def repeat_by_category(repeats: dict[str, float], rng: random.Random) -> Callable[[Iterable[dict]], Iterator[dict]]:
+    """A webdataset stage: each raw sample, `repeats[category]` times on average (the whole part,
+    and once more with the chance of the fraction); a category not in `repeats`, or a sample
+    whose JSON does not parse (`decode_or_skip` reports it), once."""
+
+    def stage(stream: Iterable[dict]) -> Iterator[dict]:
+        for raw in stream:
+            factor = repeats.get(_category_in(raw.get("json", b"")), 1.0)
+            for _ in range(int(factor) + (rng.random() < factor % 1)):
+                yield raw
+
+    return stage
+
+
 class Samples(torch.utils.data.IterableDataset):
     """Decoded samples (or `Skipped`) of a run's split, mapped through `transform(sample, rng)`.
 
     `rng` is a numpy generator seeded by (seed, epoch, rank, worker): augmentations repeat
-    exactly for the same seed and epoch."""
+    exactly for the same seed and epoch. With `repeats` ({category: factor},
+    `category_repeats`), samples of rare categories come more than once an epoch, each copy
+    augmented afresh; the copies are repeated before the shuffle buffer, so they spread out."""
 
     def __init__(
         self,
         source: SPDataset,
         transform: Callable[[dict, np.random.Generator], dict] | None = None,
         drop: tuple[str, ...] = (),
+        repeats: dict[str, float] | None = None,
     ):
         super().__init__()
-        self.source, self.transform, self.drop = source, transform, drop
+        self.source, self.transform, self.drop, self.repeats = source, transform, drop, repeats or {}
 
     def set_epoch(self, epoch: int) -> None:
         self.source.set_epoch(epoch)
@@ -85,10 +146,11 @@ class Samples(torch.utils.data.IterableDataset):
             empty_check=False,
             handler=wds.warn_and_continue,  # a damaged tar: warn, go on with the next
         )
+        seed = f"{source.seed}-{source.epoch}-{source.rank}-{worker}"
+        if self.repeats:
+            stream = stream.compose(repeat_by_category(self.repeats, random.Random(f"repeat-{seed}")))
         if source.shuffle and source.shuffle_buffer > 1:
-            stream = stream.shuffle(
-                source.shuffle_buffer, rng=random.Random(f"{source.seed}-{source.epoch}-{source.rank}-{worker}")
-            )
+            stream = stream.shuffle(source.shuffle_buffer, rng=random.Random(seed))
         rng = np.random.default_rng([source.seed, source.epoch, source.rank, worker])
         for raw in stream:
             sample = decode_or_skip(raw, self.drop)

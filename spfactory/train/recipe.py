@@ -84,6 +84,14 @@ class DataConfig(Params):
         "of view, every valid surface in view), placement (every valid surface for the category), geometry (where its "
         "footprint fits), or {kind: weight} to draw one kind per sample",
     )
+    category_balance: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="see rare categories more often: each training sample comes (n_most / n)^balance times an epoch "
+        "(n: its category's count in the split, n_most: the most frequent one's); 0: as the data comes, 1: every "
+        "category equally often, 0.5: halfway on a log scale. The counts come from the shards' JSON at the start",
+    )
 
     @model_validator(mode="after")
     def _some_target(self):

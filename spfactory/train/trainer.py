@@ -32,7 +32,14 @@ from spfactory.core.errors import UserError
 from spfactory.data import SPDataset
 from spfactory.model import CLIPUNet, save_pretrained
 from spfactory.model.checkpoint import load_weights
-from spfactory.train.data import TRAIN_UNUSED, Samples, TrainTransform, collate
+from spfactory.train.data import (
+    TRAIN_UNUSED,
+    Samples,
+    TrainTransform,
+    category_counts,
+    category_repeats,
+    collate,
+)
 from spfactory.train.losses import placement_loss, receptacle_loss
 from spfactory.train.recipe import TrainRecipe
 from spfactory.vision.devices import uses_gpu
@@ -144,6 +151,7 @@ class Trainer:
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.dtype == torch.float16)
         self.step = 0
         self.epoch = 0
+        self.category_repeats: dict[str, float] = {}  # data.category_balance's factors, set with the training data
 
     # --- one update ---------------------------------------------------------------------------
 
@@ -205,7 +213,13 @@ class Trainer:
         receptacles = bool(self.recipe.loss.receptacles) and training
         transform = TrainTransform(self.recipe.model.input_size, augment, self.recipe.data.target, receptacles)
         drop = tuple(name for name in TRAIN_UNUSED if not (receptacles and name == "receptacles.png"))
-        return Samples(source, transform, drop=drop)
+        repeats = None
+        if training and data.category_balance:
+            repeats = self.category_repeats = category_repeats(category_counts(source.shards), data.category_balance)
+            if self.where.main:
+                shown = ", ".join(f"{category} x{factor:.2f}" for category, factor in repeats.items())
+                print(f"spfactory train: category_balance {data.category_balance}: {shown}", file=sys.stderr)
+        return Samples(source, transform, drop=drop, repeats=repeats)
 
     def _loader(self, dataset: Samples) -> torch.utils.data.DataLoader:
         workers = self.recipe.data.workers
@@ -322,6 +336,7 @@ class Trainer:
             "split": self.recipe.data.split,
             "seed": self.recipe.seed,
             "init": self.recipe.init,
+            **({"category_repeats": self.category_repeats} if self.category_repeats else {}),
         }
 
 

@@ -6,7 +6,15 @@ import numpy as np
 import torch
 
 from spfactory.data import SPDataset
-from spfactory.train.data import TRAIN_UNUSED, Samples, Skipped, TrainTransform, collate
+from spfactory.train.data import (
+    TRAIN_UNUSED,
+    Samples,
+    Skipped,
+    TrainTransform,
+    category_counts,
+    category_repeats,
+    collate,
+)
 from tests.eval.handmade import Hand, box, write_run
 
 SHAPE = (32, 48)
@@ -141,3 +149,37 @@ def test_the_receptacle_map_names_what_each_pixel_shows_and_survives_augmentatio
     couch = np.argwhere(moved == RECEPTACLE_CLASSES.index("couch"))
     (y0, x0), (y1, x1) = couch.min(0), couch.max(0)
     assert len(couch) == (y1 - y0 + 1) * (x1 - x0 + 1) and y1 - y0 < 10 and x1 - x0 < 20  # moved whole, a rectangle
+
+
+def books_and_vases(books: int, vases: int) -> list[Hand]:
+    mask = box(SHAPE, 4, 20, 8, 30)
+    return [Hand(f"book{i:02d}", "book", mask, split="train") for i in range(books)] + [
+        Hand(f"vase{i:02d}", "vase", mask, split="train") for i in range(vases)
+    ]
+
+
+def test_category_counts_read_the_json_and_stop_after_the_limit(tmp_path):
+    run = write_run(tmp_path / "run", [*bad_samples(), *books_and_vases(2, 8)])
+    # of the 5 bad samples, the two vases whose JSON reads (a corrupt image, no image) count; a broken
+    # JSON, one without an 'objects' key and one without an object do not, nor stop the count
+    assert category_counts(SPDataset(run, split="train").shards) == {"vase": 8 + 2, "book": 2}
+    run = write_run(tmp_path / "shards", books_and_vases(0, 12), per_shard=4)
+    assert category_counts(SPDataset(run, split="train").shards, limit=5).total() == 8  # two whole shards of three
+
+
+def test_category_balance_repeats_rare_categories_in_the_epoch(tmp_path):
+    assert category_repeats({"vase": 8, "book": 2}, 1.0) == {"book": 4.0, "vase": 1.0}
+    assert category_repeats({"vase": 8, "book": 2}, 0.5) == {"book": 2.0, "vase": 1.0}
+    assert category_repeats({"vase": 8, "book": 2}, 0.0) == {}
+    run = write_run(tmp_path / "run", books_and_vases(3, 5))
+    source = SPDataset(run, split="train", shuffle=True, shuffle_buffer=16)
+    keys = [item["key"] for item in Samples(source, TrainTransform(None, None), repeats={"book": 2.0, "vase": 1.0})]
+    assert sorted(keys) == sorted([f"book{i:02d}" for i in range(3)] * 2 + [f"vase{i:02d}" for i in range(5)])
+    # a fraction: each sample once or twice, twice with that chance (40 books at 1.25: 50 expected)
+    run = write_run(tmp_path / "many", books_and_vases(40, 0))
+    keys = [
+        item["key"]
+        for item in Samples(SPDataset(run, split="train"), TrainTransform(None, None), repeats={"book": 1.25})
+    ]
+    assert set(keys) == {f"book{i:02d}" for i in range(40)} and max(keys.count(k) for k in keys) == 2
+    assert 42 <= len(keys) <= 58

@@ -17,7 +17,7 @@ from spfactory.model.checkpoint import from_pretrained
 from spfactory.train import Trainer, TrainError, train
 from spfactory.train.recipe import TrainRecipe, load_train_recipe
 from tests.eval.handmade import write_run
-from tests.train.test_train_data import bad_samples, good
+from tests.train.test_train_data import bad_samples, books_and_vases, good
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY_MODEL = {
@@ -122,6 +122,17 @@ def test_bad_samples_are_counted_and_gradient_accumulation_runs(tmp_path):
     assert [line["step"] for line in lines(out)] == [1, 2, 3, 4]
     assert sum(line["skipped"] for line in lines(out)) == 10
     assert lines(out, "val")[0]["samples"] == 1
+
+
+def test_category_balance_is_counted_from_the_training_split_and_kept_with_the_model(tmp_path, capsys):
+    run = write_run(tmp_path / "data", [*books_and_vases(2, 8), good(0, "val")])
+    out = tmp_path / "run"
+    train(recipe(out, run, steps=2, log_every=1, data={"category_balance": 1.0}), progress=False)
+    assert "category_balance 1.0: book x4.00, vase x1.00" in capsys.readouterr().err
+    assert json.loads((out / "model" / "config.json").read_text())["train"]["category_repeats"] == {
+        "book": 4.0,
+        "vase": 1.0,
+    }
 
 
 def test_mixed_precision_runs_the_same_step(synthetic_run, tmp_path):
