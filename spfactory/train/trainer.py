@@ -234,9 +234,12 @@ class Trainer:
 
     def batches(self) -> Iterator[dict]:
         """Training batches forever, one epoch after another (a new shuffle each), empty ones
-        (every sample skipped) passed on too so their skips are counted."""
+        (every sample skipped) passed on too so their skips are counted. The data is opened
+        here, before the first batch is asked for."""
         dataset = self._dataset(self.recipe.data.split, training=True)
-        loader = self._loader(dataset)
+        return self._epochs(dataset, self._loader(dataset))
+
+    def _epochs(self, dataset: Samples, loader: torch.utils.data.DataLoader) -> Iterator[dict]:
         data = self.recipe.data
         while True:
             dataset.set_epoch(self.epoch)
@@ -432,8 +435,8 @@ def train(recipe: TrainRecipe, progress: bool = True, overwrite: bool = False) -
 
 def _loop(trainer: Trainer, log: Log, progress: bool) -> dict:
     recipe, where = trainer.recipe, trainer.where
-    bar = _progress(recipe.steps, trainer.step) if progress else None
     batches = trainer.batches() if trainer.step < recipe.steps else iter(())
+    bar = _progress(recipe.steps, trainer.step) if progress else None
     window = _window()
     losses: dict[str, torch.Tensor] = {}
     totals = {"samples": 0, "skipped": 0}
