@@ -4,7 +4,10 @@
    resize -> augment -> batches, its DataLoader workers) over samples/s one training step consumes
    (goal >= 2: the loader is not the bottleneck);
 2. the trainer's step (`Trainer.update`) against a bare PyTorch loop (forward, soft Dice, backward,
-   AdamW step) on the same model and the same batches (goal >= 0.9 of the bare loop's speed).
+   AdamW step) on the same model and the same batches (goal >= 0.9 of the bare loop's speed);
+3. `data.category_balance`'s start-up count (`category_counts`: each sample's JSON, the pictures
+   skipped) against one bare webdataset pass over the same shards reading every file (goal: the
+   count costs less than that one pass; a run reads its data many times).
 
 Data: synthetic 160x160 pictures (the `synthetic` source), resized to the 120x160 of
 recipes/train-sim.yaml, whose model (frozen EfficientNet-Lite0, MiniLM text) and batch size this uses.
@@ -21,12 +24,15 @@ from itertools import cycle
 from pathlib import Path
 
 import torch
+import webdataset as wds
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from spfactory.core.recipe import validate_recipe  # noqa: E402
 from spfactory.core.run import run_recipe  # noqa: E402
+from spfactory.data import shard_paths  # noqa: E402
+from spfactory.train.data import category_counts  # noqa: E402
 from spfactory.train.losses import soft_dice  # noqa: E402
 from spfactory.train.recipe import load_train_recipe  # noqa: E402
 from spfactory.train.trainer import Trainer  # noqa: E402
@@ -86,6 +92,20 @@ def step_times(trainer: Trainer, batches: list[dict], rounds: int, steps: int) -
     return statistics.median(ours), statistics.median(bare)
 
 
+def count_times(shards: list[str], rounds: int) -> tuple[float, float]:
+    """Median seconds: `category_counts` over the shards, and a bare webdataset pass reading them."""
+    counted, read = [], []
+    for _ in range(rounds):
+        start = time.perf_counter()
+        category_counts(shards)
+        counted.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        for _ in wds.WebDataset(shards, shardshuffle=False, empty_check=False):
+            pass
+        read.append(time.perf_counter() - start)
+    return statistics.median(counted), statistics.median(read)
+
+
 def run(samples: int = 600, rounds: int = 5, steps: int = 6) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         data = synthetic_data(Path(tmp) / "data", samples)
@@ -99,6 +119,7 @@ def run(samples: int = 600, rounds: int = 5, steps: int = 6) -> dict:
         stream = trainer.batches()
         batches = [next(stream) for _ in range(4)]
         ours, bare = step_times(trainer, batches, rounds, steps)
+        counted, read = count_times(shard_paths(data, "train"), rounds)
     batch = recipe.data.batch_size
     consumed = batch / ours
     return {
@@ -111,6 +132,8 @@ def run(samples: int = 600, rounds: int = 5, steps: int = 6) -> dict:
         "loader_over_model": round(loader / consumed, 2),
         "step_seconds": {"trainer": round(ours, 4), "bare_pytorch": round(bare, 4)},
         "trainer_vs_bare": round(bare / ours, 3),
+        "category_count_seconds": {"category_counts": round(counted, 4), "webdataset_pass": round(read, 4)},
+        "category_count_over_one_pass": round(counted / read, 3),
     }
 
 

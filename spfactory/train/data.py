@@ -68,7 +68,8 @@ def category_counts(shards: list[str], limit: int = COUNTED_SAMPLES) -> Counter:
         try:
             with tarfile.open(shard) as tar:
                 for member in tar:
-                    if member.name.rsplit("/", 1)[-1].partition(".")[2] == "json":  # <key>.json, as webdataset names it
+                    # <key>.json, as webdataset names it
+                    if member.isfile() and member.name.rsplit("/", 1)[-1].partition(".")[2] == "json":
                         counts[_category_in(tar.extractfile(member).read())] += 1
         except (OSError, tarfile.TarError):
             continue
