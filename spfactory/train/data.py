@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import random
 import tarfile
+import zlib
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 from typing import NamedTuple
@@ -55,14 +56,15 @@ def decode_or_skip(raw: dict, drop: tuple[str, ...] = ()) -> dict | Skipped:
     return sample
 
 
-COUNTED_SAMPLES = 20_000  # category_counts reads at most this many samples' JSON: a few seconds, at any scale
+COUNTED_SAMPLES = 20_000  # category_counts stops at the end of the shard that passes this: seconds, at any scale
 
 
 def category_counts(shards: list[str], limit: int = COUNTED_SAMPLES) -> Counter:
     """Samples per category in `shards`, from their JSON files only (tarfile seeks past the
-    pictures). Over `limit` samples it stops: the shards are read in a seeded random order, so a
-    large run gives an estimate from shards of all its parts. A shard that cannot be read is left
-    out (training reports it when it gets there)."""
+    pictures). At the end of the shard that takes it past `limit` samples it stops: the shards are
+    read in a seeded random order, so a large run gives an estimate from shards of all its parts
+    (and every rank of a distributed run the same one). A shard that cannot be read counts as far
+    as it reads (training reports it when it gets there)."""
     counts: Counter = Counter()
     for shard in random.Random(0).sample(shards, len(shards)):
         try:
@@ -71,7 +73,7 @@ def category_counts(shards: list[str], limit: int = COUNTED_SAMPLES) -> Counter:
                     # <key>.json, as webdataset names it
                     if member.isfile() and member.name.rsplit("/", 1)[-1].partition(".")[2] == "json":
                         counts[_category_in(tar.extractfile(member).read())] += 1
-        except (OSError, tarfile.TarError):
+        except (OSError, EOFError, zlib.error, tarfile.TarError):
             continue
         if counts.total() >= limit:
             break
@@ -89,8 +91,8 @@ def _category_in(data: bytes) -> str | None:
 
 def category_repeats(counts: Counter, balance: float) -> dict[str, float]:
     """How often each category's samples are seen in an epoch: (n_most / n)^balance, where n_most
-    is the count of the most frequent category. balance 0: as the data comes (1 for every
-    category); 1: every category equally often; 0.5: halfway on a log scale."""
+    is the count of the most frequent category. 1: every category equally often; 0.5: halfway on
+    a log scale; 0: as the data comes, so no factors at all ({})."""
     if not counts or balance == 0:
         return {}
     most = max(counts.values())
@@ -99,12 +101,16 @@ def category_repeats(counts: Counter, balance: float) -> dict[str, float]:
 
 def repeat_by_category(repeats: dict[str, float], rng: random.Random) -> Callable[[Iterable[dict]], Iterator[dict]]:
     """A webdataset stage: each raw sample, `repeats[category]` times on average (the whole part,
-    and once more with the chance of the fraction); a category not in `repeats`, or a sample
-    whose JSON does not parse (`decode_or_skip` reports it), once."""
+    and once more with the chance of the fraction). A category the count did not meet (it read
+    part of a large run) is rare: the largest factor. A sample without a category, or whose JSON
+    does not parse, once (`decode_or_skip` reports it); one that parses but then fails to decode
+    (a corrupt picture) is skipped, and counted, once per copy."""
+    rarest = max(repeats.values(), default=1.0)
 
     def stage(stream: Iterable[dict]) -> Iterator[dict]:
         for raw in stream:
-            factor = repeats.get(_category_in(raw.get("json", b"")), 1.0)
+            category = _category_in(raw.get("json", b""))
+            factor = 1.0 if category is None else repeats.get(category, rarest)
             for _ in range(int(factor) + (rng.random() < factor % 1)):
                 yield raw
 
@@ -117,7 +123,8 @@ class Samples(torch.utils.data.IterableDataset):
     `rng` is a numpy generator seeded by (seed, epoch, rank, worker): augmentations repeat
     exactly for the same seed and epoch. With `repeats` ({category: factor},
     `category_repeats`), samples of rare categories come more than once an epoch, each copy
-    augmented afresh; the copies are repeated before the shuffle buffer, so they spread out."""
+    augmented afresh; the copies are repeated before the shuffle buffer, so they spread out
+    within it (a buffer many times the largest factor keeps them apart)."""
 
     def __init__(
         self,

@@ -89,8 +89,10 @@ class DataConfig(Params):
         ge=0,
         le=1,
         description="see rare categories more often: each training sample comes (n_most / n)^balance times an epoch "
-        "(n: its category's count in the split, n_most: the most frequent one's); 0: as the data comes, 1: every "
-        "category equally often, 0.5: halfway on a log scale. The counts come from the shards' JSON at the start",
+        "on average (n: its category's count in the split, n_most: the most frequent one's); 0: as the data comes, "
+        "1: every category equally often, 0.5: halfway on a log scale. The counts come from the shards' JSON at the "
+        "start; the copies of a sample enter the shuffle buffer together, so keep data.shuffle_buffer well above the "
+        "largest factor",
     )
 
     @model_validator(mode="after")

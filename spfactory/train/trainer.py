@@ -151,7 +151,7 @@ class Trainer:
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.dtype == torch.float16)
         self.step = 0
         self.epoch = 0
-        self.category_repeats: dict[str, float] = {}  # data.category_balance's factors, set with the training data
+        self.category_factors: dict[str, float] = {}  # data.category_balance's, set when the training data opens
 
     # --- one update ---------------------------------------------------------------------------
 
@@ -215,7 +215,13 @@ class Trainer:
         drop = tuple(name for name in TRAIN_UNUSED if not (receptacles and name == "receptacles.png"))
         repeats = None
         if training and data.category_balance:
-            repeats = self.category_repeats = category_repeats(category_counts(source.shards), data.category_balance)
+            counts = category_counts(source.shards)
+            if not counts:
+                raise TrainError(
+                    f"data.category_balance: no sample with a category in the {split!r} shards of {data.path}; "
+                    "set data.category_balance to 0 or check the shards"
+                )
+            repeats = self.category_factors = category_repeats(counts, data.category_balance)
             if self.where.main:
                 shown = ", ".join(f"{category} x{factor:.2f}" for category, factor in repeats.items())
                 print(f"spfactory train: category_balance {data.category_balance}: {shown}", file=sys.stderr)
@@ -339,7 +345,7 @@ class Trainer:
             "split": self.recipe.data.split,
             "seed": self.recipe.seed,
             "init": self.recipe.init,
-            **({"category_repeats": self.category_repeats} if self.category_repeats else {}),
+            **({"category_repeats": self.category_factors} if self.category_factors else {}),
         }
 
 

@@ -183,3 +183,8 @@ def test_category_balance_repeats_rare_categories_in_the_epoch(tmp_path):
     ]
     assert set(keys) == {f"book{i:02d}" for i in range(40)} and max(keys.count(k) for k in keys) == 2
     assert 42 <= len(keys) <= 58
+    # a category the count did not meet takes the largest factor; a broken JSON and no object, once
+    run = write_run(tmp_path / "unmet", [*books_and_vases(1, 1), *bad_samples()[2:]])
+    items = list(Samples(SPDataset(run, split="train"), TrainTransform(None, None), repeats={"book": 3.0}))
+    keys = [item.key if isinstance(item, Skipped) else item["key"] for item in items]
+    assert sorted(keys) == sorted(["book00"] * 3 + ["vase00"] * 3 + ["broken-json", "no-objects-key", "no-object"])

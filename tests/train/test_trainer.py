@@ -127,12 +127,20 @@ def test_bad_samples_are_counted_and_gradient_accumulation_runs(tmp_path):
 def test_category_balance_is_counted_from_the_training_split_and_kept_with_the_model(tmp_path, capsys):
     run = write_run(tmp_path / "data", [*books_and_vases(2, 8), good(0, "val")])
     out = tmp_path / "run"
-    train(recipe(out, run, steps=2, log_every=1, data={"category_balance": 1.0}), progress=False)
+    summary = train(recipe(out, run, steps=4, log_every=1, data={"category_balance": 1.0}), progress=False)
     assert "category_balance 1.0: book x4.00, vase x1.00" in capsys.readouterr().err
+    # an epoch is 8 vases + 4 x 2 books = 16 samples: two batches of 8 (without the balance: 8, then 2)
+    assert summary["samples"] == 4 * 8 and [line["epoch"] for line in lines(out)] == [0, 0, 1, 1]
     assert json.loads((out / "model" / "config.json").read_text())["train"]["category_repeats"] == {
         "book": 4.0,
         "vase": 1.0,
     }
+
+
+def test_category_balance_without_categories_is_a_clear_error(tmp_path):
+    run = write_run(tmp_path / "data", [*bad_samples()[3:], good(0, "val")])  # no 'objects' key, no object
+    with pytest.raises(TrainError, match="data.category_balance: no sample with a category in the 'train' shards"):
+        train(recipe(tmp_path / "run", run, steps=2, data={"category_balance": 0.5}), progress=False)
 
 
 def test_mixed_precision_runs_the_same_step(synthetic_run, tmp_path):
