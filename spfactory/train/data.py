@@ -70,8 +70,7 @@ def category_counts(shards: list[str], limit: int = COUNTED_SAMPLES) -> Counter:
         try:
             with tarfile.open(shard) as tar:
                 for member in tar:
-                    # <key>.json, as webdataset names it
-                    if member.isfile() and member.name.rsplit("/", 1)[-1].partition(".")[2] == "json":
+                    if member.isfile() and wds.tariterators.base_plus_ext(member.name)[1] == "json":
                         counts[_category_in(tar.extractfile(member).read())] += 1
         except (OSError, EOFError, zlib.error, tarfile.TarError):
             continue
