@@ -530,6 +530,42 @@ def test_the_local_pool_runs_any_work_and_pins_a_worker_death_on_its_task(tasks_
     }
 
 
+STDIN_RUN = """
+from spfactory.core.recipe import validate_recipe
+from spfactory.core.run import run_recipe
+recipe = validate_recipe({{
+    "name": "stdin", "seed": 1, "output": {output!r}, "categories": ["vase"],
+    "source": {{"kind": "synthetic", "samples": 20, "samples_per_task": 10}},
+    "executor": {{"workers": {workers}}},
+    "stages": [{{"stage": "draw_tabletop", "size": 64}}],
+}})
+print(run_recipe(recipe, progress=False)["samples"])
+"""
+
+
+@pytest.mark.slow  # two interpreters start
+def test_a_script_read_from_stdin_runs_in_one_process_and_is_told_why_not_in_workers(tmp_path):
+    """Spawned workers first rerun the main script from its file, and stdin has none: each would die
+    at start, three times per task. The run is refused at once instead, saying what to do."""
+
+    def run(workers: int) -> subprocess.CompletedProcess:
+        script = STDIN_RUN.format(output=str(tmp_path / "run"), workers=workers)
+        return subprocess.run(
+            [sys.executable, "-"], input=script, capture_output=True, text=True, cwd=tmp_path, timeout=120
+        )
+
+    refused = run(2)
+    assert refused.returncode != 0
+    last_line = refused.stderr.strip().splitlines()[-1]
+    assert last_line.startswith("spfactory.core.executors.SpawnError: worker processes cannot start")
+    assert "Save the script to a file" in last_line and "executor.workers: 1" in last_line
+    assert "FileNotFoundError" not in refused.stderr  # no worker was started to die
+    assert not list((tmp_path / "run").glob("**/*.tar"))
+    alone = run(1)
+    assert alone.returncode == 0, alone.stderr
+    assert int(alone.stdout.split()[-1]) > 0  # the same run, into the same folder, in one process
+
+
 class Offset(Work):
     """Test scaffolding: each task's item plus `offset`, the worker process that computed it, and the
     threads its native libraries were given."""

@@ -176,7 +176,7 @@ class LocalExecutor(Executor):
             yield from _in_threads(_Prepared(work), tasks, self.tasks_per_worker, progress)
             return
         # spawn, not fork: simulator and model libraries do not survive a fork reliably
-        context = multiprocessing.get_context("spawn")
+        context = spawn_context(one_worker="executor.workers: 1")
         queue = _Queue(tasks, self.tasks_per_worker, self.attempts)
         workers = self._kept if self._kept is not None else []
         cores = cores_per_worker(self.workers)
@@ -307,6 +307,30 @@ class _Worker:
             self.process.kill()
             self.process.join()
         self.conn.close()
+
+
+class SpawnError(UserError, RuntimeError):
+    """Worker processes cannot start from this main script."""
+
+
+def spawn_context(one_worker: str):
+    """multiprocessing's spawn context, once its worker processes can start: each one first runs this
+    process's main script again, from its file. A script read from stdin (`python -`) names a file
+    that is not there, so every worker would die at start (and a `multiprocessing.Pool` would start
+    new ones for ever): refuse with what to do instead. `one_worker` is the recipe setting that runs
+    without workers."""
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if getattr(main, "__spec__", None) is None and path is not None:  # spawn reruns it by path
+        if not os.path.isabs(path):
+            path = os.path.join(multiprocessing.process.ORIGINAL_DIR or os.getcwd(), path)
+        if not os.path.isfile(path):
+            raise SpawnError(
+                f"worker processes cannot start: each one first runs your main script again from its file, "
+                f"and {path!r} is no file (a script read from stdin?). Save the script to a file and run "
+                f"`python your_script.py`, or use one process: {one_worker}."
+            )
+    return multiprocessing.get_context("spawn")
 
 
 def cores_per_worker(workers: int) -> int:

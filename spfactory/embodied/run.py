@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import multiprocessing
 import time
 from pathlib import Path
 
@@ -17,7 +16,7 @@ import imageio_ffmpeg
 import numpy as np
 from PIL import Image
 
-from spfactory.core.executors import cores_per_worker, use_cores
+from spfactory.core.executors import cores_per_worker, spawn_context, use_cores
 from spfactory.core.recipe import RecipeError
 from spfactory.embodied.env import StretchEnv, StretchKinematics
 from spfactory.embodied.policy import (
@@ -146,7 +145,7 @@ def evaluate_embodied(recipe: EmbodiedRecipe) -> dict:
         rows = [_worker(job) for job in jobs]
     else:  # spawn: SAPIEN's renderer does not survive a fork
         workers = min(recipe.workers, len(jobs))
-        context = multiprocessing.get_context("spawn")
+        context = spawn_context(one_worker="workers: 1")
         # each worker its share of the cores: a model predictor's torch threads would crowd the others out
         with context.Pool(workers, initializer=use_cores, initargs=(cores_per_worker(workers),)) as pool:
             rows = pool.map(_worker, jobs, chunksize=1)

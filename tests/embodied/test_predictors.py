@@ -152,3 +152,18 @@ def test_a_predictor_that_cannot_be_built_stops_the_run_before_any_episode(tmp_p
     with pytest.raises(RecipeError, match="predictor \\(vlm\\): method vlm: set base_url and model"):
         evaluate_embodied(recipe)
     assert not (tmp_path / "out").exists()
+
+
+def test_workers_from_a_script_read_from_stdin_are_refused_before_any_episode(tmp_path, monkeypatch):
+    """A `multiprocessing.Pool` whose workers die at start (they rerun the main script from a file
+    stdin does not have) starts new ones for ever: the run would hang."""
+    import sys
+
+    from spfactory.core.executors import SpawnError
+
+    monkeypatch.setattr(sys.modules["__main__"], "__spec__", None)
+    monkeypatch.setattr(sys.modules["__main__"], "__file__", "<stdin>", raising=False)
+    recipe = EmbodiedRecipe(name="stdin", output=str(tmp_path / "out"), categories=["vase"], episodes=2, workers=2)
+    with pytest.raises(SpawnError, match="<stdin>'.* is no file .* use one process: workers: 1"):
+        evaluate_embodied(recipe)
+    assert not (tmp_path / "out" / "report.json").exists()
