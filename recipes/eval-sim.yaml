@@ -6,6 +6,8 @@
 # valid surfaces would score, an upper bound, not a baseline.
 # `--set methods.0.surfaces_only=true` keeps the model's mask to upward-facing surfaces, as Prior+Detector's
 # mask is (the same geometry for both; TrP +2-3 in docs/train-eval.md, RSP and RSR unchanged).
+# `--set methods.0.thresholds=out/calibrate-sim-ft-128/thresholds.json` (with that checkpoint and surfaces_only)
+# cuts each category at its own threshold, chosen on other homes by `spfactory calibrate recipes/calibrate-sim-ft-128.yaml`.
 # The VLM baselines need an OpenAI-compatible server: add e.g.
 #   - {method: vlm, prompt: gpt4v, base_url: http://localhost:8000/v1, model: llava-hf/llava-1.5-7b-hf}
 name: eval-sim

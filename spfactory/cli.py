@@ -177,7 +177,7 @@ def query(
 
 @command(app)
 def validate(recipe: RecipeArg, set_: SetOption = None) -> None:
-    """Check a recipe (dataset, train or eval) against its schema in schemas/ and print it with all
+    """Check a recipe (dataset, train, eval, embodied or calibrate) against its schema in schemas/ and print it with all
     defaults filled in."""
     resolved = _load_any_recipe(recipe, set_ or [])
     typer.echo(json.dumps(resolved.model_dump(mode="json"), indent=2))
@@ -185,8 +185,8 @@ def validate(recipe: RecipeArg, set_: SetOption = None) -> None:
 
 
 def _load_any_recipe(path: Path, overrides: list[str]):
-    """A dataset recipe, or a train recipe (it has `steps`), an eval recipe (`methods`) or an
-    embodied one (`episodes`)."""
+    """A dataset recipe, or a train recipe (it has `steps`), an eval recipe (`methods`), an
+    embodied one (`episodes`) or a calibration one (`model` without `steps`)."""
     try:
         keys = yaml.safe_load(path.read_text()) if path.is_file() else None
     except yaml.YAMLError:
@@ -203,6 +203,10 @@ def _load_any_recipe(path: Path, overrides: list[str]):
         from spfactory.embodied.recipe import load_embodied_recipe
 
         return load_embodied_recipe(path, overrides)
+    if isinstance(keys, dict) and "model" in keys:
+        from spfactory.eval.calibrate import load_calibrate_recipe
+
+        return load_calibrate_recipe(path, overrides)
     from spfactory.core.recipe import load_recipe
 
     return load_recipe(path, overrides)
@@ -328,6 +332,20 @@ def eval_command(recipe: RecipeArg, set_: SetOption = None, method: MethodOption
     out = Path(resolved.output)
     typer.echo((out / "report.md").read_text())
     typer.echo(f"report: {out / 'report.md'} (JSON: {out / 'report.json'}; examples: {out / 'examples.png'})")
+
+
+@command(app, "calibrate")
+def calibrate_command(recipe: RecipeArg, set_: SetOption = None) -> None:
+    """Choose a CLIP-UNet's threshold per category on calibration samples (other homes than the ones you
+    report): thresholds.json, which an eval's `thresholds:` reads, and report.md in the recipe's output
+    (e.g. recipes/calibrate-sim-ft-128.yaml)."""
+    from spfactory.eval.calibrate import THRESHOLDS_FILE, calibrate, load_calibrate_recipe
+
+    resolved = load_calibrate_recipe(recipe, set_ or [])
+    calibrate(resolved)
+    out = Path(resolved.output)
+    typer.echo((out / "report.md").read_text())
+    typer.echo(f"thresholds: {out / THRESHOLDS_FILE} (use it as `thresholds:` of this checkpoint in an eval recipe)")
 
 
 @command(app, "eval-embodied")

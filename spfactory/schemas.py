@@ -23,6 +23,7 @@ def sample_schema() -> dict:
 
 def schema_texts() -> dict[str, str]:
     from spfactory.embodied.recipe import EmbodiedRecipe
+    from spfactory.eval.calibrate import CalibrateRecipe
     from spfactory.eval.recipe import EvalRecipe
     from spfactory.train.recipe import TrainRecipe
 
@@ -31,6 +32,7 @@ def schema_texts() -> dict[str, str]:
         "train-recipe.schema.json": TrainRecipe.model_json_schema(),
         "eval-recipe.schema.json": EvalRecipe.model_json_schema(),
         "embodied-recipe.schema.json": EmbodiedRecipe.model_json_schema(),
+        "calibrate-recipe.schema.json": CalibrateRecipe.model_json_schema(),
     }
     for schema in recipes.values():  # read before validation (core/recipe.py), so no model has it
         schema["properties"]["base"] = BASE_KEY

@@ -170,9 +170,9 @@ def test_committed_schemas_are_up_to_date():
         assert committed == text, f"schemas/{name} is stale: run `spfactory schema` and commit the result"
 
 
-# train-, eval- and embodied-*.yaml are recipes of other kinds, validated by their own tests
+# train-, eval-, embodied- and calibrate-*.yaml are recipes of other kinds, validated by their own tests
 DATASET_RECIPES = [
-    p for p in sorted((ROOT / "recipes").glob("*.yaml")) if not p.name.startswith(("train-", "eval-", "embodied-"))
+    p for p in sorted((ROOT / "recipes").glob("*.yaml")) if not p.name.startswith(("train-", "eval-", "embodied-", "calibrate-"))
 ]
 
 

@@ -4,7 +4,8 @@ Each method is a class registered with `@register("method")`: it turns a list of
 (`spfactory.data` dicts) into one binary mask per sample, at the sample's resolution. Its recipe
 entry (`methods:` in an eval recipe) is its Params, picked by `method:` (its name).
 
-- clip_unet:       a checkpoint folder written by `spfactory train`; sigmoid > threshold, optionally
+- clip_unet:       a checkpoint folder written by `spfactory train`; sigmoid > threshold (one for
+                   all categories, or each category's from `spfactory calibrate`), optionally
                    restricted to upward-facing surfaces as Prior+Detector's mask is (`surfaces_only`).
 - prior_detector:  receptacle priors (appendix Table 6, or Table 5) + a detector of receptacles:
                    `oracle` (sim: the sample's own receptacle masks) or a build detector (owlv2,
@@ -21,7 +22,7 @@ from __future__ import annotations
 
 import os
 from concurrent.futures import ThreadPoolExecutor
-from typing import TYPE_CHECKING, ClassVar, Literal
+from typing import TYPE_CHECKING, Annotated, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field, field_validator
@@ -77,13 +78,21 @@ class Method:
 # --- CLIP-UNet --------------------------------------------------------------------------------
 
 
+Threshold = Annotated[float, Field(gt=0, lt=1)]
+
+
 class ClipUNetParams(MethodParams):
     checkpoint: str = Field(description="a model folder written by spfactory train (e.g. out/train-sim/model)")
-    threshold: float = Field(0.5, gt=0, lt=1, description="a pixel is predicted where sigmoid(logit) > threshold")
+    threshold: Threshold = Field(0.5, description="a pixel is predicted where sigmoid(logit) > threshold")
     surfaces_only: bool = Field(
         False,
         description="keep the mask only on upward-facing surfaces where the sample has them (surface.png, or "
         "depth and camera), as Prior+Detector does: the same geometry for both; off, the model's own mask",
+    )
+    thresholds: str | dict[str, Threshold] | None = Field(
+        None,
+        description="per-category thresholds: the thresholds.json `spfactory calibrate` writes for this "
+        "checkpoint, or {category: threshold}; a category not listed uses `threshold`",
     )
     batch_size: int = Field(16, ge=1, description="images per forward pass")
     device: Device = Field("auto", description="auto (CUDA when available), cpu or cuda")
@@ -91,7 +100,8 @@ class ClipUNetParams(MethodParams):
 
 @register("method")
 class ClipUNet(Method):
-    """A model folder written by `spfactory train`; a pixel is predicted where sigmoid(logit) > threshold."""
+    """A model folder written by `spfactory train`; a pixel is predicted where sigmoid(logit) > the
+    threshold of the category asked for (`thresholds`, else `threshold`)."""
 
     name = "clip_unet"
     Params = ClipUNetParams
@@ -104,6 +114,11 @@ class ClipUNet(Method):
         self.device = resolve_device(params.device)
         self.model = from_pretrained(params.checkpoint, device=self.device).eval()
         self.size = self.model.config.input_size
+        self.thresholds = params.thresholds
+        if isinstance(params.thresholds, str):
+            from spfactory.eval.calibrate import read_thresholds
+
+            self.thresholds = read_thresholds(params.thresholds, params)
 
     def logits(self, images: list[np.ndarray], categories: list[str]) -> list[np.ndarray]:
         """Per image: logits at the image's own resolution (the model runs at its input size, or
@@ -134,13 +149,17 @@ class ClipUNet(Method):
                 chunks.append([i])
         return chunks
 
+    def threshold(self, category: str) -> float:
+        return (self.thresholds or {}).get(category, self.params.threshold)
+
+    def mask(self, logit: np.ndarray, sample: dict, threshold: float) -> np.ndarray:
+        """The predicted mask of one sample's logits at a threshold (on its upward surfaces with `surfaces_only`)."""
+        mask = logit > np.log(threshold / (1 - threshold))  # sigmoid(x) > t <=> x > logit(t)
+        return on_upward_surfaces(mask, sample) if self.params.surfaces_only else mask
+
     def predict(self, samples: list[dict]) -> list[np.ndarray]:
-        cut = float(np.log(self.params.threshold / (1 - self.params.threshold)))  # sigmoid(x) > t <=> x > logit(t)
         logits = self.logits([s["image"] for s in samples], [s["category"] for s in samples])
-        masks = [logit > cut for logit in logits]
-        if self.params.surfaces_only:
-            masks = [on_upward_surfaces(mask, sample) for mask, sample in zip(masks, samples)]
-        return masks
+        return [self.mask(logit, s, self.threshold(s["category"])) for logit, s in zip(logits, samples)]
 
 
 def _tensor(image: np.ndarray, size: list[int]) -> torch.Tensor:

@@ -24,6 +24,7 @@ import json
 import sys
 import time
 from collections import defaultdict
+from collections.abc import Iterator
 from itertools import combinations
 from pathlib import Path
 
@@ -38,7 +39,7 @@ from spfactory.eval.methods import GROUND_TRUTH, EvalError
 from spfactory.eval.metrics import Scoring, mask_change, report_metrics
 from spfactory.eval.predictions import PredictionWriter
 from spfactory.eval.priors import valid_receptacles
-from spfactory.eval.recipe import EvalRecipe, MethodEntry, MetricsConfig
+from spfactory.eval.recipe import DataConfig, EvalRecipe, MethodEntry, MetricsConfig
 from spfactory.sim.catalog import OBJECT_CATEGORIES
 from spfactory.train.data import Samples, Skipped
 
@@ -235,6 +236,37 @@ def self_check(row: dict) -> dict:
     }
 
 
+def sample_batches(data: DataConfig, skipped: list[tuple[str, str]]) -> Iterator[list[dict]]:
+    """The decoded samples of `data`, BATCH at a time, up to its limit; each unreadable one goes to
+    `skipped` as (key, reason). Raises EvalError at once when the data is missing, and after the
+    last batch when there was nothing to score."""
+    try:
+        source = SPDataset(data.path, split=data.split, rank=0, world_size=1)
+    except FileNotFoundError as error:
+        raise EvalError(f"data: {error}") from None
+    return _batches(source, data, skipped)
+
+
+def _batches(source: SPDataset, data: DataConfig, skipped: list[tuple[str, str]]) -> Iterator[list[dict]]:
+    batch: list[dict] = []
+    read = 0
+    for item in Samples(source):
+        if isinstance(item, Skipped):
+            skipped.append(tuple(item))
+            continue
+        batch.append(item)
+        read += 1
+        if len(batch) == BATCH or read == data.limit:
+            yield batch
+            batch = []
+        if read == data.limit:
+            break
+    if batch:
+        yield batch
+    if not read:
+        raise EvalError(f"data: no usable samples in {data.path} (split {data.split}); {len(skipped)} skipped")
+
+
 def evaluate(recipe: EvalRecipe, progress: bool = True) -> dict:
     """Run every method over the samples; write the report; return report.json's content."""
     if recipe.cpu_threads:
@@ -248,20 +280,16 @@ def evaluate(recipe: EvalRecipe, progress: bool = True) -> dict:
         raise EvalError(f"two methods share a report name ({', '.join(labels)}): give them distinct `label`s")
     # the ground truth is drawn as the target already, and a study must not rank it
     shown = labels[1:]
-    try:
-        source = SPDataset(recipe.data.path, split=recipe.data.split, rank=0, world_size=1)
-    except FileNotFoundError as error:
-        raise EvalError(f"data: {error}") from None
+    skipped: list[tuple[str, str]] = []
+    batches = sample_batches(recipe.data, skipped)
     scores = {label: Scores() for label in labels}
     seconds = dict.fromkeys(labels, 0.0)
     picker = ExamplePicker(recipe.examples.count, recipe.examples.stride)
     saved = PredictionWriter(Path(recipe.output), shown) if recipe.save_predictions else None
-    skipped: list[tuple[str, str]] = []
     swap_samples: list[dict] = []
     seen_categories: set[str] = set()
     evaluated = 0
-    bar = _progress() if progress else None
-    batch: list[dict] = []
+    bar = progress_bar() if progress else None
 
     def run(batch: list[dict]) -> None:
         picked = [picker.offer(sample) for sample in batch]
@@ -282,25 +310,11 @@ def evaluate(recipe: EvalRecipe, progress: bool = True) -> dict:
         if bar is not None:
             bar.update(len(batch))
 
-    for item in Samples(source):
-        if isinstance(item, Skipped):
-            skipped.append(tuple(item))
-            continue
-        batch.append(item)
-        evaluated += 1
-        if len(batch) == BATCH:
-            run(batch)
-            batch = []
-        if recipe.data.limit and evaluated >= recipe.data.limit:
-            break
-    if batch:
+    for batch in batches:
         run(batch)
+        evaluated += len(batch)
     if bar is not None:
         bar.close()
-    if not evaluated:
-        raise EvalError(
-            f"data: no usable samples in {recipe.data.path} (split {recipe.data.split}); {len(skipped)} skipped"
-        )
     swap, swap_results, swap_picture = None, {}, None
     if recipe.category_swap.samples:
         categories = swap_categories(seen_categories)
@@ -344,16 +358,16 @@ def evaluate(recipe: EvalRecipe, progress: bool = True) -> dict:
     return report
 
 
-def _progress():
+def progress_bar(desc: str = "eval"):
     from tqdm import tqdm
 
-    return tqdm(desc="eval", unit="sample", dynamic_ncols=True)
+    return tqdm(desc=desc, unit="sample", dynamic_ncols=True)
 
 
 # --- writing ----------------------------------------------------------------------------------
 
 
-def _cell(value: float | None) -> str:
+def percent_cell(value: float | None) -> str:
     return "-" if value is None else f"{value:.1f}"
 
 
@@ -363,7 +377,7 @@ def _table(rows: list[dict], header: list[str], cells) -> list[str]:
 
 
 def _grouped_cells(group: str, names: list[str], columns: list[str]):
-    return lambda row: [" / ".join(_cell(row[group][name][c]) for c in columns) for name in names]
+    return lambda row: [" / ".join(percent_cell(row[group][name][c]) for c in columns) for name in names]
 
 
 def _footnote(metrics: list, first: dict) -> str:
@@ -376,7 +390,7 @@ def _footnote(metrics: list, first: dict) -> str:
 
 
 def self_check_line(check: dict) -> str:
-    scores = f"TrP {_cell(check['trp'])}, RSP {_cell(check['rsp'])}"
+    scores = f"TrP {percent_cell(check['trp'])}, RSP {percent_cell(check['rsp'])}"
     if check["holds"]:
         return (
             f"Self-check: the ground truth as prediction (first row) scores {scores}; "
@@ -446,7 +460,7 @@ def markdown(report: dict) -> str:
         "",
         "## All views",
         "",
-        *_table(report["methods"], [m.header for m in columns], lambda row: [_cell(row[m.name]) for m in columns]),
+        *_table(report["methods"], [m.header for m in columns], lambda row: [percent_cell(row[m.name]) for m in columns]),
         "",
         _footnote(columns, first),
     ]
