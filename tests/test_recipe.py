@@ -172,7 +172,9 @@ def test_committed_schemas_are_up_to_date():
 
 # train-, eval-, embodied- and calibrate-*.yaml are recipes of other kinds, validated by their own tests
 DATASET_RECIPES = [
-    p for p in sorted((ROOT / "recipes").glob("*.yaml")) if not p.name.startswith(("train-", "eval-", "embodied-", "calibrate-"))
+    p
+    for p in sorted((ROOT / "recipes").glob("*.yaml"))
+    if not p.name.startswith(("train-", "eval-", "embodied-", "calibrate-"))
 ]
 
 

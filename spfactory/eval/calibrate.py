@@ -114,8 +114,8 @@ def calibrate(recipe: CalibrateRecipe, progress: bool = True) -> dict:
         means = {t: float(np.mean(v)) for t, v in values.items() if v}
         chosen[category] = choose(means, counted, default, recipe.calibrate.min_samples)
         table[category] = {"samples": counted, "values": {str(t): round(100 * m, 2) for t, m in means.items()}}
-    summaries = {str(t): _summary(rows, lambda _: t) for t in grid}
-    summaries["chosen"] = _summary(rows, chosen.__getitem__)
+    summaries = {str(t): _summary(rows, dict.fromkeys(rows, t)) for t in grid}
+    summaries["chosen"] = _summary(rows, chosen)
     result = {
         "name": recipe.name,
         "output": recipe.output,
@@ -138,11 +138,11 @@ def calibrate(recipe: CalibrateRecipe, progress: bool = True) -> dict:
     return result
 
 
-def _summary(rows: dict, threshold_of) -> dict:
-    """Every metric over all categories' samples, each category at `threshold_of(category)`."""
+def _summary(rows: dict, thresholds: dict[str, float]) -> dict:
+    """Every metric over all categories' samples, each category at its threshold."""
     scores = Scores()
     for category, by_threshold in rows.items():
-        for row, groups in by_threshold[threshold_of(category)]:
+        for row, groups in by_threshold[thresholds[category]]:
             scores.add(row, groups)
     return scores.summary()
 

@@ -460,7 +460,9 @@ def markdown(report: dict) -> str:
         "",
         "## All views",
         "",
-        *_table(report["methods"], [m.header for m in columns], lambda row: [percent_cell(row[m.name]) for m in columns]),
+        *_table(
+            report["methods"], [m.header for m in columns], lambda row: [percent_cell(row[m.name]) for m in columns]
+        ),
         "",
         _footnote(columns, first),
     ]
