@@ -76,10 +76,10 @@ def load_calibrate_recipe(path: str | Path, overrides: list[str] | tuple[str, ..
     return validate_model(CalibrateRecipe, raw, str(path))
 
 
-def choose(means: dict[float, float], counts: int, default: float, min_samples: int) -> float:
+def choose(means: dict[float, float], samples: int, default: float, min_samples: int) -> float:
     """The threshold with the best mean (ties: the one nearest the default); the default when the
     category has fewer than `min_samples` samples."""
-    if counts < min_samples or not means:
+    if samples < min_samples or not means:
         return default
     return max(means, key=lambda t: (means[t], -abs(t - default)))
 
@@ -93,7 +93,7 @@ def calibrate(recipe: CalibrateRecipe, progress: bool = True) -> dict:
     method = ClipUNet(recipe.model)
     default, metric = recipe.model.threshold, recipe.calibrate.maximise
     grid = sorted({*recipe.calibrate.grid, default})  # the fallback is always scored, for the comparison
-    # per category and threshold, the samples' rows; values of the maximised metric kept apart for the choice
+    # category -> threshold -> each sample's (metric values, its groups for the report's breakdowns)
     rows: dict[str, dict[float, list[tuple[dict, dict]]]] = defaultdict(lambda: defaultdict(list))
     skipped: list[tuple[str, str]] = []
     bar = progress_bar("calibrate") if progress else None
@@ -150,18 +150,18 @@ def _summary(rows: dict, thresholds: dict[str, float]) -> dict:
 def read_thresholds(path: str, params: ClipUNetParams) -> dict[str, float]:
     """The per-category thresholds of a thresholds.json, checked against the method that uses them."""
     file = Path(path)
-    rerun = "write it with `spfactory calibrate RECIPE` (e.g. recipes/calibrate-sim-ft-128.yaml)"
+    write = "write it with `spfactory calibrate RECIPE` (e.g. recipes/calibrate-sim-ft-128.yaml)"
     if not file.is_file():
-        raise EvalError(f"thresholds: no file {path}; {rerun}, or give {{category: threshold}}")
+        raise EvalError(f"thresholds: no file {path}; {write}, or give {{category: threshold}}")
     try:
         content = json.loads(file.read_text())
         thresholds, checkpoint, surfaces_only = content["thresholds"], content["checkpoint"], content["surfaces_only"]
     except (ValueError, KeyError, TypeError):
-        raise EvalError(f"thresholds: {path} is not a thresholds.json of `spfactory calibrate`; {rerun}") from None
+        raise EvalError(f"thresholds: {path} is not a thresholds.json of `spfactory calibrate`; {write}") from None
     if Path(checkpoint).resolve() != Path(params.checkpoint).resolve():
         raise EvalError(
             f"thresholds: {path} was calibrated for {checkpoint}, not {params.checkpoint}: a model's "
-            f"thresholds do not fit another's; calibrate this checkpoint ({rerun.split('; ')[0]})"
+            f"thresholds do not fit another's; calibrate this checkpoint (with `spfactory calibrate RECIPE`)"
         )
     if surfaces_only != params.surfaces_only:
         raise EvalError(
