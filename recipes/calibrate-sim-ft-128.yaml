@@ -4,7 +4,7 @@
 #     --set source.scene_prefix=calib --set output=out/sim-calib
 #   spfactory calibrate recipes/calibrate-sim-ft-128.yaml
 # then score them on the val homes: recipes/eval-sim.yaml with the `thresholds:` line of its comment.
-# About 3 minutes on 2 cores (3471 views).
+# About 2 minutes on 2 cores (3471 views; the render 1.1 minutes).
 name: calibrate-sim-ft-128
 description: per-category thresholds of the 128-home CLIP-UNet, chosen for TrP on 12 calibration homes.
 output: out/calibrate-sim-ft-128
