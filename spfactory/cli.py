@@ -186,7 +186,7 @@ def validate(recipe: RecipeArg, set_: SetOption = None) -> None:
 
 def _load_any_recipe(path: Path, overrides: list[str]):
     """A dataset recipe, or a train recipe (it has `steps`), an eval recipe (`methods`), an
-    embodied one (`episodes`) or a calibration one (`model` without `steps`)."""
+    embodied one (`episodes`) or a calibration one (`model.checkpoint`: a trained model to calibrate)."""
     try:
         keys = yaml.safe_load(path.read_text()) if path.is_file() else None
     except yaml.YAMLError:
@@ -203,7 +203,7 @@ def _load_any_recipe(path: Path, overrides: list[str]):
         from spfactory.embodied.recipe import load_embodied_recipe
 
         return load_embodied_recipe(path, overrides)
-    if isinstance(keys, dict) and "model" in keys:
+    if isinstance(keys, dict) and isinstance(keys.get("model"), dict) and "checkpoint" in keys["model"]:
         from spfactory.eval.calibrate import load_calibrate_recipe
 
         return load_calibrate_recipe(path, overrides)
