@@ -512,8 +512,8 @@ def _tile(image: np.ndarray) -> np.ndarray:
     return cv2.resize(image, (round(width * TILE_HEIGHT / height), TILE_HEIGHT), interpolation=cv2.INTER_AREA)
 
 
-def _caption(text: str, width: int, lines: int = 1) -> np.ndarray:
-    """A dark strip with `text`, wrapped at word boundaries onto at most `lines` lines."""
+def _wrapped(text: str, width: int) -> list[str]:
+    """`text` wrapped at word boundaries into lines that fit a caption `width` pixels wide."""
     per_line = max(1, width // 7)
     rows: list[str] = []
     for word in text.split():
@@ -521,8 +521,13 @@ def _caption(text: str, width: int, lines: int = 1) -> np.ndarray:
             rows[-1] += " " + word
         else:
             rows.append(word[:per_line])
+    return rows
+
+
+def _caption(text: str, width: int, lines: int = 1) -> np.ndarray:
+    """A dark strip with `text`, wrapped at word boundaries onto at most `lines` lines."""
     strip = np.full((8 + 15 * lines, width, 3), 30, np.uint8)
-    for i, row in enumerate(rows[:lines]):
+    for i, row in enumerate(_wrapped(text, width)[:lines]):
         cv2.putText(strip, row, (4, 17 + 15 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (235, 235, 235), 1, cv2.LINE_AA)
     return strip
 
@@ -544,7 +549,9 @@ def examples_grid(examples: list[dict], labels: list[str]) -> np.ndarray:
         tiles = [np.vstack([_caption(sample["category"] if i == 0 else "", width), t]) for i, t in enumerate(tiles)]
         rows.append(np.hstack([_padded(t) for t in tiles]))
     width = rows[0].shape[1] // (len(labels) + 1)
-    header = np.hstack([_caption(text, width, lines=2) for text in ["input + target (red)", *labels]])
+    texts = ["input + target (red)", *labels]
+    lines = max(len(_wrapped(text, width)) for text in texts)  # every method's whole name
+    header = np.hstack([_caption(text, width, lines) for text in texts])
     header = np.pad(header, ((0, 0), (0, rows[0].shape[1] - header.shape[1]), (0, 0)))
     return np.vstack([header, *rows])
 

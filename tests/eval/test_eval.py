@@ -474,3 +474,17 @@ def test_a_registered_metric_is_a_report_column_with_its_header_and_footnote(tmp
     assert "| Method | TrP | RSP | RSR | IoU | Dice | Precision | Recall | Coverage |" in md
     assert "| Full image | 0.0 | 33.3 | 100.0 |" in md
     assert "RSR over 2 (a valid receptacle surface in view), Coverage over 3 (non-empty targets)." in md
+
+
+def test_the_examples_header_is_tall_enough_for_every_method_name():
+    from spfactory.eval.report import examples_grid
+
+    example = {"sample": sample("vase", VASE_ON_TABLE), "predictions": {}}
+    short, long = "CLIP-UNet", "CLIP-UNet 128 homes on upward surfaces, per-category thresholds"
+    heights = {}
+    for label in (short, long):
+        example["predictions"] = {label: VASE_ON_TABLE}
+        heights[label] = examples_grid([example], [label]).shape[0]
+    # a column is 152 px, 21 characters: the short names take a line of 15 px, the long one 4 ("CLIP-UNet 128
+    # homes" / "on upward surfaces," / "per-category" / "thresholds"); a fixed 2 lines cut it after "surfaces,"
+    assert heights[long] - heights[short] == 3 * 15
