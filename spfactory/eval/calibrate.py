@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from pydantic import Field, field_validator, model_validator
 
-from spfactory.core.recipe import Params, apply_override, read_recipe_yaml, validate_model
+from spfactory.core.recipe import Params, read_recipe_yaml, validate_model
 from spfactory.eval.methods import ClipUNet, ClipUNetParams, EvalError, Threshold
 from spfactory.eval.metrics import report_metrics
 from spfactory.eval.recipe import DataConfig, MetricsConfig
@@ -70,10 +70,7 @@ class CalibrateRecipe(Params):
 
 
 def load_calibrate_recipe(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> CalibrateRecipe:
-    raw = read_recipe_yaml(path)
-    for assignment in overrides:
-        apply_override(raw, assignment)
-    return validate_model(CalibrateRecipe, raw, str(path))
+    return validate_model(CalibrateRecipe, read_recipe_yaml(path, overrides), str(path))
 
 
 def choose(means: dict[float, float], samples: int, default: float, min_samples: int) -> float:
@@ -100,9 +97,10 @@ def calibrate(recipe: CalibrateRecipe, progress: bool = True) -> dict:
     for batch in sample_batches(recipe.data, skipped):
         logits = method.logits([s["image"] for s in batch], [s["category"] for s in batch])
         for sample, logit in zip(batch, logits):
+            groups, by_threshold = groups_of(sample), rows[sample["category"]]
             for threshold in grid:
                 row = score_sample(method.mask(logit, sample, threshold), sample, recipe.metrics)
-                rows[sample["category"]][threshold].append((row, groups_of(sample)))
+                by_threshold[threshold].append((row, groups))
         if bar is not None:
             bar.update(len(batch))
     if bar is not None:
