@@ -14,6 +14,7 @@ cpu_threads: 2
 data: {path: out/sim-test, split: train}
 metrics: {receptacles: table5, min_component: 0.005, iot_threshold: 0.5}
 examples: {count: 10, stride: 37}
+compare: {against: Prior+Detector (oracle)}   # each method minus the baseline, with a 95% interval over the homes
 methods:
   - {method: clip_unet, checkpoint: out/train-sim-ft-128/model, surfaces_only: true, thresholds: out/calibrate-sim-ft-128/thresholds.json, label: "CLIP-UNet 128 homes, per-category thresholds"}
   - {method: clip_unet, checkpoint: out/train-sim-ft-128/model, surfaces_only: true, label: "CLIP-UNet 128 homes, threshold 0.5"}

@@ -17,6 +17,7 @@ cpu_threads: 1
 data: {path: out/sim-train, split: val}
 metrics: {receptacles: table5, min_component: 0.005, iot_threshold: 0.5}
 examples: {count: 10, stride: 37}
+compare: {against: Prior+Detector (oracle)}   # each method minus the baseline, with a 95% interval over the homes
 methods:
   - {method: clip_unet, checkpoint: out/train-sim/model, label: CLIP-UNet (EfficientNet-Lite0)}
   - {method: prior_detector, priors: table6, detector: oracle, label: Prior+Detector (oracle)}

@@ -53,6 +53,18 @@ class CategorySwapConfig(Params):
     )
 
 
+class CompareConfig(Params):
+    against: str | None = Field(
+        None,
+        description="a method of `methods`, by its label or by its method kind where one entry has it (e.g. "
+        "prior_detector): every other method's difference from it per metric and kind of view, with a "
+        "confidence interval from resampling the scenes (null: no comparison)",
+    )
+    resamples: int = Field(2000, ge=100, description="bootstrap resamples of the scenes")
+    confidence: float = Field(0.95, gt=0, lt=1, description="the interval's confidence level")
+    seed: int = Field(0, description="the resampling's seed (the same resamples for every method and metric)")
+
+
 # a `methods:` entry: any registered method's Params, picked by `method: <its name>`
 MethodEntry = component_union("method", "method")
 
@@ -72,6 +84,7 @@ class EvalRecipe(Params):
     metrics: MetricsConfig = MetricsConfig()
     examples: ExamplesConfig = ExamplesConfig()
     category_swap: CategorySwapConfig = CategorySwapConfig()
+    compare: CompareConfig = CompareConfig()
     save_predictions: bool = Field(
         False,
         description="also write each sample's input (images/<key>.png) and every method's mask "

@@ -35,6 +35,7 @@ from pydantic import TypeAdapter
 from spfactory.core import registry
 from spfactory.data import SPDataset
 from spfactory.data.targets import target_of
+from spfactory.eval.compare import paired_differences, reference_label, scene_of
 from spfactory.eval.methods import GROUND_TRUTH, EvalError
 from spfactory.eval.metrics import Scoring, mask_change, report_metrics
 from spfactory.eval.predictions import PredictionWriter
@@ -280,9 +281,14 @@ def evaluate(recipe: EvalRecipe, progress: bool = True) -> dict:
         raise EvalError(f"two methods share a report name ({', '.join(labels)}): give them distinct `label`s")
     # the ground truth is drawn as the target already, and a study must not rank it
     shown = labels[1:]
+    against = recipe.compare.against
+    reference = None if against is None else reference_label(against, [(m.label, p.method) for p, m in methods])
     skipped: list[tuple[str, str]] = []
     batches = sample_batches(recipe.data, skipped)
     scores = {label: Scores() for label in labels}
+    per_sample: dict[str, list[dict]] = {label: [] for label in labels}  # for the paired comparison
+    scenes: list[str] = []
+    views: list[str] = []
     seconds = dict.fromkeys(labels, 0.0)
     picker = ExamplePicker(recipe.examples.count, recipe.examples.stride)
     saved = PredictionWriter(Path(recipe.output), shown) if recipe.save_predictions else None
@@ -297,14 +303,20 @@ def evaluate(recipe: EvalRecipe, progress: bool = True) -> dict:
         seen_categories.update(sample["category"] for sample in batch)
         if saved is not None:
             saved.add_samples(batch)
+        groups = [groups_of(sample) for sample in batch]
+        scenes.extend(scene_of(sample) for sample in batch)
+        views.extend(group["views"] for group in groups)
         for label, (_, method) in zip(labels, methods):
             start = time.perf_counter()
             predictions = method.predict(batch)
             seconds[label] += time.perf_counter() - start
             if saved is not None and label in shown:
                 saved.add_masks(label, batch, predictions)
-            for sample, prediction, chosen in zip(batch, predictions, picked):
-                scores[label].add(score_sample(prediction, sample, recipe.metrics), groups_of(sample))
+            for sample, prediction, chosen, group in zip(batch, predictions, picked, groups):
+                row = score_sample(prediction, sample, recipe.metrics)
+                scores[label].add(row, group)
+                if reference is not None:
+                    per_sample[label].append(row)
                 if chosen and label in shown:
                     next(p for p in picker.picked if p["sample"] is sample)["predictions"][label] = prediction
         if bar is not None:
@@ -328,6 +340,22 @@ def evaluate(recipe: EvalRecipe, progress: bool = True) -> dict:
         }
         if any(masks.values()):
             swap_picture = ([swap_samples[i] for i in pictured], categories, masks)
+    grouped = [metric.name for metric in report_metrics() if metric.by_group]
+    compare = recipe.compare
+    compared = {
+        label: paired_differences(
+            per_sample[label],
+            per_sample[reference],
+            scenes,
+            views,
+            grouped,
+            compare.resamples,
+            compare.confidence,
+            compare.seed,
+        )
+        for label in shown
+        if reference is not None and label != reference
+    }
     rows = [
         {
             "label": label,
@@ -336,6 +364,7 @@ def evaluate(recipe: EvalRecipe, progress: bool = True) -> dict:
             **scores[label].summary(),
             "seconds": round(seconds[label], 2),
             "category_swap": swap_results.get(label),  # None for the ground truth: it ignores the category
+            "compared": compared.get(label),  # None for the reference and the ground truth
             **({"notes": method.notes()} if hasattr(method, "notes") else {}),
         }
         for label, (params, method) in zip(labels, methods)
@@ -350,6 +379,7 @@ def evaluate(recipe: EvalRecipe, progress: bool = True) -> dict:
         **({"predictions": saved.finish()} if saved is not None else {}),
         "self_check": self_check(rows[0]),
         "category_swap": swap,
+        "compare": None if reference is None else {**compare.model_dump(mode="json"), "label": reference},
         "methods": rows,
     }
     write_report(report, picker.picked, shown, Path(recipe.output), swap_picture)
@@ -433,6 +463,39 @@ def _swap_lines(report: dict) -> list[str]:
     return lines + _table(report["methods"], ["Mean IoU", "Mean move (% of diagonal)", "Pairs", "Both empty"], cells)
 
 
+def _difference_cell(value: dict | None) -> str:
+    if value is None:
+        return "-"
+    return f"{value['difference']:+.1f} ({value['low']:+.1f}, {value['high']:+.1f})"
+
+
+def _compare_lines(report: dict, views: list[str]) -> list[str]:
+    compare, columns = report["compare"], [m for m in report_metrics() if m.by_group]
+    rows = [row for row in report["methods"] if row.get("compared")]
+    first = rows[0]["compared"]["all"][columns[0].name] if rows else None
+    scenes = f"the {first['scenes']} scenes" if first else "the scenes"
+    lines = [
+        "",
+        f"## Against {compare['label']}",
+        "",
+        f"Each method minus {compare['label']} on the same samples, in points, with the "
+        f"{100 * compare['confidence']:g}% interval of {compare['resamples']} resamples of {scenes} (a scene's "
+        "views are drawn together: they share its rooms), and in how many scenes the method is ahead / behind "
+        "on average. An interval that holds 0 is a difference these scenes cannot tell from none.",
+    ]
+    for metric in columns:
+
+        def cells(row: dict, name: str = metric.name) -> list[str]:
+            overall = row["compared"]["all"][name]
+            tally = "-" if overall is None else f"{overall['ahead']} / {overall['behind']} of {overall['scenes']}"
+            return [_difference_cell(overall), tally] + [
+                _difference_cell(row["compared"]["views"].get(view, {}).get(name)) for view in views
+            ]
+
+        lines += ["", f"{metric.header}:", "", *_table(rows, ["all views", "scenes ahead / behind", *views], cells)]
+    return lines
+
+
 def markdown(report: dict) -> str:
     metrics, first = report["metrics"], report["methods"][0]
     columns = report_metrics()
@@ -466,6 +529,8 @@ def markdown(report: dict) -> str:
         "",
         _footnote(columns, first),
     ]
+    if report.get("compare"):
+        lines += _compare_lines(report, views)
     categories = sorted(first["categories"])
     lines += [
         "",

@@ -25,6 +25,7 @@ class Hand:
     surface: np.ndarray | None = None  # bool HxW
     placement: np.ndarray | None = None  # bool HxW: render-sim's placement label
     viewpoint: str | None = None  # the viewpoint sampler (meta source.viewpoint.sampler)
+    scene: str | None = None  # the scene it was taken in (meta source.uri)
     split: str = "val"
     replace: dict[str, bytes] = field(default_factory=dict)  # raw files overriding the encoded ones
     drop: tuple[str, ...] = ()  # raw files left out
@@ -45,8 +46,11 @@ def encode(hand: Hand) -> dict:
         "objects": [{"category": hand.category, "mask": encode_rle(hand.target)}],
         "receptacles": [{"id": rid, "category": category} for rid, category in hand.receptacles],
     }
-    if hand.viewpoint is not None:
-        meta["source"] = {"viewpoint": {"sampler": hand.viewpoint}}
+    source = {"viewpoint": {"sampler": hand.viewpoint}} if hand.viewpoint is not None else {}
+    if hand.scene is not None:
+        source["uri"] = hand.scene
+    if source:
+        meta["source"] = source
     raw = {
         "__key__": hand.key,
         "jpg": cv2.imencode(".jpg", image[..., ::-1])[1].tobytes(),
