@@ -9,7 +9,8 @@ home; a photo: its URL, so each photo is its own scene).
 
 Each scene j gives the sum S_j of the per-sample differences and their count N_j; a resample draws
 the scenes with replacement (weights w_j, how often each was drawn) and its difference is
-sum(w S) / sum(w N). The interval is the percentile interval of those differences."""
+sum(w S) / sum(w N). The interval is the percentile interval of those differences: rough with a few
+scenes, none with one (a single home says nothing about how homes vary)."""
 
 from __future__ import annotations
 
@@ -56,21 +57,24 @@ class SceneSums:
 
 
 def interval(sums: SceneSums, resamples: int, confidence: float, seed: int) -> dict | None:
-    """The mean difference (points), its bootstrap interval over the scenes that have samples, and
-    how many of those scenes have a mean ahead / behind; None without samples."""
+    """The mean difference (points), its bootstrap interval over the scenes that have samples (None
+    with one scene: nothing to resample), and how many of those scenes have a mean ahead / behind;
+    None without samples."""
     present = sums.counts > 0
     total, count = sums.sums[present], sums.counts[present]
     if not count.size:
         return None
-    rng = np.random.default_rng(seed)
-    weights = rng.multinomial(count.size, np.full(count.size, 1 / count.size), size=resamples)
-    drawn = (weights @ total) / (weights @ count)  # every resample draws at least one scene with samples
-    tail = 100 * (1 - confidence) / 2
-    low, high = np.percentile(drawn, [tail, 100 - tail])
+    low = high = None
+    if count.size > 1:
+        rng = np.random.default_rng(seed)
+        weights = rng.multinomial(count.size, np.full(count.size, 1 / count.size), size=resamples)
+        drawn = (weights @ total) / (weights @ count)  # every resample draws at least one scene with samples
+        tail = 100 * (1 - confidence) / 2
+        low, high = (round(100 * float(v), 2) for v in np.percentile(drawn, [tail, 100 - tail]))
     return {
         "difference": round(100 * total.sum() / count.sum(), 2),
-        "low": round(100 * float(low), 2),
-        "high": round(100 * float(high), 2),
+        "low": low,
+        "high": high,
         "scenes": int(count.size),
         "ahead": int((total > 0).sum()),
         "behind": int((total < 0).sum()),

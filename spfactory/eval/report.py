@@ -466,6 +466,8 @@ def _swap_lines(report: dict) -> list[str]:
 def _difference_cell(value: dict | None) -> str:
     if value is None:
         return "-"
+    if value["low"] is None:
+        return f"{value['difference']:+.1f} (one scene)"
     return f"{value['difference']:+.1f} ({value['low']:+.1f}, {value['high']:+.1f})"
 
 

@@ -35,15 +35,16 @@ def test_a_difference_every_scene_agrees_on_has_no_spread():
     assert result == {"difference": -20.0, "low": -20.0, "high": -20.0, "scenes": 3, "ahead": 0, "behind": 3}
 
 
-def test_scenes_without_samples_are_not_resampled_and_no_samples_gives_none():
+def test_scenes_without_samples_are_not_resampled_one_scene_has_no_interval_and_none_no_difference():
     empty = SceneSums(["a", "b"])
     assert interval(empty, 200, 0.95, 0) is None
     only_b = SceneSums(["a", "b"])
     only_b.add("b", 0.5)
+    # one scene: a difference, no interval
     assert interval(only_b, 200, 0.95, 0) == {
         "difference": 50.0,
-        "low": 50.0,
-        "high": 50.0,
+        "low": None,
+        "high": None,
         "scenes": 1,
         "ahead": 1,
         "behind": 0,
@@ -60,8 +61,8 @@ def test_paired_differences_per_view_skip_what_either_method_leaves_undefined():
     # RSR is defined for both on the second sample only
     assert result["all"]["rsr"] == {
         "difference": 100.0,
-        "low": 100.0,
-        "high": 100.0,
+        "low": None,
+        "high": None,
         "scenes": 1,
         "ahead": 1,
         "behind": 0,
@@ -69,8 +70,8 @@ def test_paired_differences_per_view_skip_what_either_method_leaves_undefined():
     assert result["views"]["polar"]["trp"]["difference"] == 50.0 and result["views"]["polar"]["rsr"] is None
     assert result["views"]["frontier"]["trp"] == {
         "difference": 0.0,
-        "low": 0.0,
-        "high": 0.0,
+        "low": None,
+        "high": None,
         "scenes": 1,
         "ahead": 0,
         "behind": 0,
@@ -137,7 +138,7 @@ def test_the_report_compares_every_method_with_the_reference_over_the_homes(tmp_
     trp = rows["Empty"]["compared"]["all"]["trp"]
     assert trp == {"difference": -25.0, "low": -50.0, "high": 0.0, "scenes": 2, "ahead": 0, "behind": 1}
     away = rows["Empty"]["compared"]["views"]["frontier, object out of view"]["trp"]
-    assert away == {"difference": -100.0, "low": -100.0, "high": -100.0, "scenes": 1, "ahead": 0, "behind": 1}
+    assert away == {"difference": -100.0, "low": None, "high": None, "scenes": 1, "ahead": 0, "behind": 1}
     md = (tmp_path / "report" / "report.md").read_text()
     section = md.split(f"## Against {reference}\n")[1]
     assert "95% interval of 4000 resamples of the 2 scenes" in section
@@ -146,12 +147,11 @@ def test_the_report_compares_every_method_with_the_reference_over_the_homes(tmp_
         "| Method | all views | scenes ahead / behind | polar | frontier, object in view | frontier, object out of view |"
     )
     assert trp_table[2] == (
-        "| Empty | -25.0 (-50.0, +0.0) | 0 / 1 of 2 | +0.0 (+0.0, +0.0) | +0.0 (+0.0, +0.0) | -100.0 (-100.0, -100.0) |"
+        "| Empty | -25.0 (-50.0, +0.0) | 0 / 1 of 2 | +0.0 (one scene) | +0.0 (one scene) | -100.0 (one scene) |"
     )
     # every upward surface out of view: the table top (the target) and two false positives, TrP 1/3
     assert trp_table[3] == (
-        "| All upward surfaces | -16.7 (-33.3, +0.0) | 0 / 1 of 2 | +0.0 (+0.0, +0.0) | +0.0 (+0.0, +0.0) "
-        "| -66.7 (-66.7, -66.7) |"
+        "| All upward surfaces | -16.7 (-33.3, +0.0) | 0 / 1 of 2 | +0.0 (one scene) | +0.0 (one scene) | -66.7 (one scene) |"
     )
 
 
