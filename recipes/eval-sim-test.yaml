@@ -7,6 +7,10 @@
 #   spfactory calibrate recipes/calibrate-sim-ft-128.yaml --set name=calibrate-sim-ft-256 \
 #     --set output=out/calibrate-sim-ft-256 --set model.checkpoint=out/train-sim-ft-256/model
 #   spfactory eval recipes/eval-sim-test.yaml                                         # 7.6 minutes on 2 cores
+# 72 more homes (seed 7, 20811 views) narrow the intervals of the comparison about 1.7x:
+#   spfactory render-sim recipes/sim-train.yaml --set seed=7 --set source.scenes=72 --set source.val_scenes=0 \
+#     --set source.scene_prefix=test2 --set output=out/sim-test2
+#   spfactory eval recipes/eval-sim-test.yaml --set data.path=out/sim-test2 --set output=out/eval-sim-test2
 name: eval-sim-test
 description: TrP / RSP / RSR on 24 simulated homes held out from training and from the choice of thresholds; every CLIP-UNet on upward surfaces.
 output: out/eval-sim-test
