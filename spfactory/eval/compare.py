@@ -94,7 +94,7 @@ def paired_differences(
     """One method's per-sample `rows` against the reference method's (the same samples, in the same
     order, taken in `scenes`, of the kinds of view `views`): {"all": {metric: interval}, "views":
     {view: {metric: interval}}}, a metric compared where both define it."""
-    groups = {"all": None, **{view: view for view in sorted(set(views))}}
+    groups = ["all", *sorted(set(views))]
     sums = {(group, metric): SceneSums(scenes) for group in groups for metric in metrics}
     for row, base, scene, view in zip(rows, reference, scenes, views, strict=True):
         for metric in metrics:

@@ -315,8 +315,7 @@ def evaluate(recipe: EvalRecipe, progress: bool = True) -> dict:
             for sample, prediction, chosen, group in zip(batch, predictions, picked, groups):
                 row = score_sample(prediction, sample, recipe.metrics)
                 scores[label].add(row, group)
-                if reference is not None:
-                    per_sample[label].append(row)
+                per_sample[label].append(row)
                 if chosen and label in shown:
                     next(p for p in picker.picked if p["sample"] is sample)["predictions"][label] = prediction
         if bar is not None:
