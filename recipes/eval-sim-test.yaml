@@ -4,9 +4,9 @@
 #   spfactory render-sim recipes/sim-train.yaml --set seed=6 --set source.scenes=24 --set source.val_scenes=0 \
 #     --set source.scene_prefix=test --set output=out/sim-test                       # 7098 views, 2 minutes
 #   spfactory calibrate recipes/calibrate-sim-ft-128.yaml
-#   spfactory calibrate recipes/calibrate-sim-ft-128.yaml --set name=calibrate-sim-ft-256 \
-#     --set output=out/calibrate-sim-ft-256 --set model.checkpoint=out/train-sim-ft-256/model
 #   spfactory eval recipes/eval-sim-test.yaml                                         # 7.6 minutes on 2 cores
+# Another model is one more entry under methods: (e.g. out/train-sim-ft-256/model after
+# recipes/train-sim-ft-256.yaml, with thresholds from the calibration recipe with --set model.checkpoint=...).
 # 72 more homes (seed 7, 20811 views) narrow the intervals of the comparison about 1.7x:
 #   spfactory render-sim recipes/sim-train.yaml --set seed=7 --set source.scenes=72 --set source.val_scenes=0 \
 #     --set source.scene_prefix=test2 --set output=out/sim-test2
@@ -22,7 +22,6 @@ compare: {against: Prior+Detector (oracle)}   # each method minus the baseline, 
 methods:
   - {method: clip_unet, checkpoint: out/train-sim-ft-128/model, surfaces_only: true, thresholds: out/calibrate-sim-ft-128/thresholds.json, label: "CLIP-UNet 128 homes, per-category thresholds"}
   - {method: clip_unet, checkpoint: out/train-sim-ft-128/model, surfaces_only: true, label: "CLIP-UNet 128 homes, threshold 0.5"}
-  - {method: clip_unet, checkpoint: out/train-sim-ft-256/model, surfaces_only: true, thresholds: out/calibrate-sim-ft-256/thresholds.json, label: "CLIP-UNet 256 homes, per-category thresholds"}
   - {method: prior_detector, priors: table6, detector: oracle, label: Prior+Detector (oracle)}
   - {method: prior_detector, priors: table5, detector: oracle, label: "Upper bound: oracle receptacles, Table 5"}
   - {method: centre, fraction: 0.05, label: Centre ellipse (5%)}

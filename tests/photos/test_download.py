@@ -216,8 +216,10 @@ def stage(**params) -> Download:
 
 
 def test_each_image_is_handed_on_as_it_arrives_and_a_stalled_url_costs_one_timeout(server):
+    # twice the module's timeout: the flaky URL's three tries must all fit inside the stall, also on a loaded CPU
+    timeout = 2 * TIMEOUT_S
     download = stage(
-        allow_private_addresses=True, threads=4, timeout_s=TIMEOUT_S, retries=1, backoff_s=0.05, retry_pass_pause_s=0.1
+        allow_private_addresses=True, threads=4, timeout_s=timeout, retries=1, backoff_s=0.05, retry_pass_pause_s=0.1
     )
     paths = ["/slow.jpg", *(f"/many/{i}.jpg" for i in range(12)), "/flaky-twice.jpg"]
     before = {p: server.hits[p] for p in paths}
@@ -226,9 +228,9 @@ def test_each_image_is_handed_on_as_it_arrives_and_a_stalled_url_costs_one_timeo
         url = outcome.detail["url"] if isinstance(outcome, Reject) else outcome.meta["source"]["uri"]
         arrivals.append((url, outcome, time.perf_counter() - start))
     *rest, (last_url, stalled, stalled_at) = arrivals
-    assert last_url == server.url("/slow.jpg") and stalled.reason == f"timed out after {TIMEOUT_S:g} s"
+    assert last_url == server.url("/slow.jpg") and stalled.reason == f"timed out after {timeout:g} s"
     assert stalled.detail["transient"] and server.hits["/slow.jpg"] - before["/slow.jpg"] == 1  # not tried again
-    assert TIMEOUT_S <= stalled_at < 1.8 * TIMEOUT_S  # one timeout_s, not (1 + retries) x 2 of them
+    assert timeout <= stalled_at < 1.8 * timeout  # one timeout_s, not (1 + retries) x 2 of them
     # the rest came through meanwhile: at once, or after an immediate retry (503) and the retry pass (503 again)
     assert sorted(url for url, _, _ in rest) == sorted(server.url(p) for p in paths[1:])
     assert not any(isinstance(outcome, Reject) for _, outcome, _ in rest)
